@@ -1,0 +1,66 @@
+"""The `bwm` command: one explicit table of subcommands, each parsed by tyro.
+
+Subcommands may be two words (`bwm motion info`). Each entry names a module and a function
+that is imported only when that subcommand runs, so `bwm --help` stays fast and the deployment
+commands never import the training stack.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from bwm.errors import BwmInputError
+
+COMMANDS: dict[str, tuple[str, str, str]] = {}
+"""Subcommand -> (module, function, one-line help)."""
+
+
+def register_command(name: str, module: str, function: str, help_text: str) -> None:
+    """Add a subcommand; names are unique."""
+    if name in COMMANDS:
+        raise ValueError(f"command {name!r} is already registered")
+    COMMANDS[name] = (module, function, help_text)
+
+
+register_command("demo", "bwm.cli.demo", "demo", "Run the whole pipeline on the sample data.")
+register_command(
+    "data samples", "bwm.cli.data", "samples", "Fetch and import the real sample clips."
+)
+register_command("motion info", "bwm.cli.motion", "info", "Summarise and validate motion files.")
+register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
+register_command("motion import", "bwm.cli.motion", "import_", "Import motion files into a corpus.")
+
+
+def _usage() -> str:
+    width = max(len(n) for n in COMMANDS)
+    rows = "\n".join(f"  bwm {n:<{width}}  {h}" for n, (_, _, h) in COMMANDS.items())
+    return f"usage: bwm COMMAND [--help]\n\ncommands:\n{rows}\n"
+
+
+def _resolve(argv: list[str]) -> tuple[str, list[str]] | None:
+    for words in (2, 1):
+        name = " ".join(argv[:words])
+        if len(argv) >= words and name in COMMANDS:
+            return name, argv[words:]
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `bwm` script."""
+    import tyro
+
+    argv = sys.argv[1:] if argv is None else argv
+    found = _resolve(argv)
+    if found is None:
+        sys.stdout.write(_usage())
+        return 0 if not argv or argv[0] in ("-h", "--help") else 2
+    name, rest = found
+    module, function, _ = COMMANDS[name]
+    fn = getattr(importlib.import_module(module), function)
+    try:
+        result = tyro.cli(fn, args=rest, prog=f"bwm {name}")
+    except BwmInputError as exc:
+        sys.stderr.write(f"bwm {name}: error: {exc}\n")
+        return 2
+    return int(result or 0)

@@ -1,0 +1,7 @@
+"""`python -m bwm.cli`."""
+
+import sys
+
+from bwm.cli import main
+
+sys.exit(main())

@@ -1,0 +1,273 @@
+"""Readers and writers for the motion formats users have.
+
+- `.npz`, tracking NPZ (BeyondMimic / mjlab / holosoma): `fps`, `joint_pos`, optional
+  `joint_names`, `body_pos_w`, `body_quat_w` (w, x, y, z), `body_names`. Two variants exist:
+  `joint_pos` with the 7 root values first (x, y, z, qw, qx, qy, qz; holosoma, BeyondMimic's
+  `csv_to_npz` qpos) or with the joints only, the root then being body 0 (the pelvis) of
+  `body_pos_w` / `body_quat_w` (mjlab's converter, and bwm's own writer).
+- `.csv`, the LAFAN1-G1 convention: no header, one row per frame: root x, y, z, root
+  quaternion x, y, z, w, then the joints in the robot's control order; 30 fps unless told.
+- `.pkl`, GMR's retarget output: a dict with `fps`, `root_pos`, `root_rot` (x, y, z, w),
+  `dof_pos` (control order).
+
+Every reader returns a `Motion` at the file's own frame rate; `read_motion` dispatches on the
+suffix and resamples to the requested rate. Writers write to a temporary name, then rename.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from bwm.errors import BwmInputError
+from bwm.motion.kinematics import forward_kinematics
+from bwm.motion.motion import Motion
+from bwm.motion.quat import from_xyzw, to_xyzw
+from bwm.motion.resample import resample
+from bwm.robots.model import RobotModel
+
+LAFAN_CSV_FPS = 30.0
+"""Frame rate of the LAFAN1-G1 CSV convention (the file does not store it)."""
+
+
+def _map_joints(
+    path: Path, names: tuple[str, ...] | None, cols: np.ndarray, robot_joints: tuple[str, ...]
+) -> np.ndarray:
+    """Reorder joint columns from the file's order to the robot's control order."""
+    if names is None:
+        if cols.shape[1] != len(robot_joints):
+            raise BwmInputError(
+                path,
+                f"{cols.shape[1]} joint columns but the robot has {len(robot_joints)} joints",
+                "store `joint_names` or write the joints in the robot's control order",
+            )
+        return cols
+    unknown = [n for n in names if n not in robot_joints]
+    missing = [n for n in robot_joints if n not in names]
+    if unknown or missing:
+        raise BwmInputError(
+            path,
+            f"joint names do not match the robot (unknown: {unknown}, missing: {missing})",
+            "retarget to this robot or rename the joints to its MJCF names",
+        )
+    if len(names) != cols.shape[1]:
+        raise BwmInputError(
+            path,
+            f"{len(names)} joint names for {cols.shape[1]} columns",
+            "store one name per joint column",
+        )
+    return cols[:, [names.index(n) for n in robot_joints]]
+
+
+def _fps(path: Path, raw: dict) -> float:
+    if "fps" not in raw:
+        raise BwmInputError(path, "no `fps` field", "store the frame rate as `fps`")
+    return float(np.asarray(raw["fps"]).reshape(-1)[0])
+
+
+def _array(path: Path, raw, key: str, ndim: int) -> np.ndarray:
+    if key not in raw:
+        raise BwmInputError(path, f"no `{key}` field", f"store `{key}` (see bwm.motion.io)")
+    arr = np.asarray(raw[key], dtype=np.float64)
+    if arr.ndim != ndim:
+        raise BwmInputError(
+            path,
+            f"`{key}` has shape {arr.shape}, expected {ndim} dimensions",
+            "write one row per frame",
+        )
+    return arr
+
+
+def read_npz(path: Path, robot_joints: tuple[str, ...]) -> Motion:
+    """Read a tracking NPZ in either variant (see the module docstring)."""
+    with np.load(path, allow_pickle=False) as f:
+        raw = {k: f[k] for k in f.files}
+    fps = _fps(path, raw)
+    joint_pos = _array(path, raw, "joint_pos", 2)
+    names = tuple(str(n) for n in raw["joint_names"]) if "joint_names" in raw else None
+    n_joints = len(names) if names is not None else len(robot_joints)
+    if joint_pos.shape[1] == n_joints + 7:
+        root_pos, root_quat, cols, variant = (
+            joint_pos[:, :3],
+            joint_pos[:, 3:7],
+            joint_pos[:, 7:],
+            "qpos",
+        )
+    elif joint_pos.shape[1] == n_joints:
+        body_pos = _array(path, raw, "body_pos_w", 3)
+        body_quat = _array(path, raw, "body_quat_w", 3)
+        bodies = [str(b) for b in raw.get("body_names", [])]
+        root = bodies.index("pelvis") if "pelvis" in bodies else 0
+        root_pos, root_quat, cols, variant = (
+            body_pos[:, root],
+            body_quat[:, root],
+            joint_pos,
+            "body0",
+        )
+    else:
+        raise BwmInputError(
+            path,
+            f"`joint_pos` has {joint_pos.shape[1]} columns",
+            f"store {n_joints} joints, or 7 root values followed by {n_joints} joints",
+        )
+    meta = {"format": f"npz-{variant}"}
+    meta.update({k: raw[k] for k in raw if k.startswith("object_")})
+    return Motion(
+        name=path.stem,
+        fps=fps,
+        root_pos_w=root_pos,
+        root_quat_w=root_quat,
+        joint_pos=_map_joints(path, names, cols, robot_joints),
+        joint_names=robot_joints,
+        source=str(path),
+        meta=meta,
+    )
+
+
+def read_csv(path: Path, robot_joints: tuple[str, ...], fps: float = LAFAN_CSV_FPS) -> Motion:
+    """Read a LAFAN1-G1 CSV (root xyz, root quaternion xyzw, joints; no header)."""
+    try:
+        rows = np.loadtxt(path, delimiter=",", ndmin=2, dtype=np.float64)
+    except ValueError as exc:
+        raise BwmInputError(
+            path, f"not a numeric CSV ({exc})", "write comma-separated numbers only, no header"
+        ) from None
+    if rows.shape[1] != 7 + len(robot_joints):
+        raise BwmInputError(
+            path,
+            f"{rows.shape[1]} columns per row",
+            f"write 7 root values and {len(robot_joints)} joints per row",
+        )
+    return Motion(
+        name=path.stem,
+        fps=fps,
+        root_pos_w=rows[:, :3],
+        root_quat_w=from_xyzw(rows[:, 3:7]),
+        joint_pos=rows[:, 7:],
+        joint_names=robot_joints,
+        source=str(path),
+        meta={"format": "lafan-csv"},
+    )
+
+
+def read_pkl(path: Path, robot_joints: tuple[str, ...]) -> Motion:
+    """Read a GMR retarget pickle (`fps`, `root_pos`, `root_rot` xyzw, `dof_pos`)."""
+    with open(path, "rb") as f:
+        try:
+            raw = pickle.load(f)
+        except Exception as exc:
+            raise BwmInputError(path, f"not a readable pickle ({exc})", "re-export it") from None
+    if not isinstance(raw, dict):
+        raise BwmInputError(path, f"holds a {type(raw).__name__}, not a dict", "store GMR's dict")
+    dof = _array(path, raw, "dof_pos", 2)
+    return Motion(
+        name=path.stem,
+        fps=_fps(path, raw),
+        root_pos_w=_array(path, raw, "root_pos", 2),
+        root_quat_w=from_xyzw(_array(path, raw, "root_rot", 2)),
+        joint_pos=_map_joints(path, None, dof, robot_joints),
+        joint_names=robot_joints,
+        source=str(path),
+        meta={"format": "gmr-pkl"},
+    )
+
+
+_READERS: dict[str, Callable[[Path, tuple[str, ...]], Motion]] = {
+    ".npz": read_npz,
+    ".csv": read_csv,
+    ".pkl": read_pkl,
+}
+
+
+def read_motion(
+    path: str | Path,
+    robot_joints: tuple[str, ...],
+    *,
+    fps: float | None = 50.0,
+    csv_fps: float = LAFAN_CSV_FPS,
+) -> Motion:
+    """Read any supported file and resample it to `fps` (None keeps the file's rate)."""
+    path = Path(path)
+    if not path.is_file():
+        raise BwmInputError(path, "no such file", "check the path")
+    if path.suffix not in _READERS:
+        raise BwmInputError(
+            path, f"unknown motion format {path.suffix!r}", f"use one of {', '.join(_READERS)}"
+        )
+    if path.suffix == ".csv":
+        motion = read_csv(path, robot_joints, fps=csv_fps)
+    else:
+        motion = _READERS[path.suffix](path, robot_joints)
+    return motion if fps is None or motion.fps == fps else resample(motion, fps)
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_npz(path: str | Path, motion: Motion, rm: RobotModel) -> None:
+    """Write bwm's NPZ: BeyondMimic's fields (from FK on `rm`) plus joint and body names."""
+    kin = forward_kinematics(rm, motion)
+    arrays = {
+        "fps": np.array([motion.fps]),
+        "joint_pos": motion.joint_pos,
+        "joint_vel": kin.joint_vel,
+        "body_pos_w": kin.body_pos_w,
+        "body_quat_w": kin.body_quat_w,
+        "body_lin_vel_w": kin.body_lin_vel_w,
+        "body_ang_vel_w": kin.body_ang_vel_w,
+        "joint_names": np.array(motion.joint_names),
+        "body_names": np.array(kin.body_names),
+    }
+    # The root is stored exactly (FK of a free joint may round its quaternion differently).
+    arrays["body_pos_w"][:, 0] = motion.root_pos_w
+    arrays["body_quat_w"][:, 0] = motion.root_quat_w
+    _atomic_write(Path(path), lambda p: np.savez(p, **arrays))
+
+
+def write_csv(path: str | Path, motion: Motion) -> None:
+    """Write the LAFAN1-G1 CSV (no header); the frame rate is not stored."""
+    rows = np.concatenate([motion.root_pos_w, to_xyzw(motion.root_quat_w), motion.joint_pos], 1)
+    _atomic_write(Path(path), lambda p: np.savetxt(p, rows, delimiter=",", fmt="%.17g"))
+
+
+def write_pkl(path: str | Path, motion: Motion) -> None:
+    """Write GMR's retarget pickle."""
+    raw = {
+        "fps": motion.fps,
+        "root_pos": motion.root_pos_w,
+        "root_rot": to_xyzw(motion.root_quat_w),
+        "dof_pos": motion.joint_pos,
+    }
+
+    def dump(p: Path) -> None:
+        with open(p, "wb") as f:
+            pickle.dump(raw, f)
+
+    _atomic_write(Path(path), dump)
+
+
+def write_motion(path: str | Path, motion: Motion, rm: RobotModel) -> None:
+    """Write by suffix: `.npz` (bwm/BeyondMimic), `.csv` (LAFAN1-G1), `.pkl` (GMR)."""
+    suffix = Path(path).suffix
+    if suffix == ".npz":
+        write_npz(path, motion, rm)
+    elif suffix == ".csv":
+        write_csv(path, motion)
+    elif suffix == ".pkl":
+        write_pkl(path, motion)
+    else:
+        raise BwmInputError(path, f"unknown motion format {suffix!r}", "use .npz, .csv or .pkl")

@@ -1,0 +1,106 @@
+"""The `Motion` record: one clip of root pose and joint angles at a fixed frame rate.
+
+Only what a retargeter really produces is stored: root position, root orientation and joint
+positions in the robot's control order. Body poses and all velocities are derived from these by
+forward kinematics on the robot's own model (`bwm.motion.kinematics`), never read from a file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bwm.errors import BwmInputError
+
+UNIT_QUAT_TOLERANCE = 1e-3
+"""Largest accepted deviation of a root quaternion's norm from 1 (larger is a bad file)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Motion:
+    """One clip. Arrays are float64 and read-only; shapes are checked on construction."""
+
+    name: str
+    """Clip name (the file stem unless the reader knows better)."""
+    fps: float
+    """Frame rate in Hz."""
+    root_pos_w: np.ndarray
+    """Root (pelvis) position in the world frame, metres, shape (T, 3)."""
+    root_quat_w: np.ndarray
+    """Root orientation w, x, y, z in the world frame, unit norm, shape (T, 4)."""
+    joint_pos: np.ndarray
+    """Joint angles in control order, radians, shape (T, num_joints)."""
+    joint_names: tuple[str, ...]
+    """Names of the joint columns."""
+    source: str = ""
+    """Where the clip came from (file path or generator)."""
+    meta: dict = field(default_factory=dict)
+    """Free-form extras a reader keeps (format name, object trajectories, ...)."""
+
+    def __post_init__(self) -> None:
+        validate_arrays(self.source or self.name, self)
+        for name in ("root_pos_w", "root_quat_w", "joint_pos"):
+            arr = np.array(getattr(self, name), dtype=np.float64)
+            if name == "root_quat_w":
+                arr /= np.linalg.norm(arr, axis=-1, keepdims=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def num_frames(self) -> int:
+        """Number of frames T."""
+        return int(self.root_pos_w.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        """Length in seconds, (T - 1) / fps."""
+        return (self.num_frames - 1) / self.fps
+
+    def slice(self, start: int, stop: int) -> Motion:
+        """Frames [start, stop) as a new clip."""
+        return Motion(
+            name=self.name,
+            fps=self.fps,
+            root_pos_w=self.root_pos_w[start:stop],
+            root_quat_w=self.root_quat_w[start:stop],
+            joint_pos=self.joint_pos[start:stop],
+            joint_names=self.joint_names,
+            source=self.source,
+            meta=dict(self.meta),
+        )
+
+
+def validate_arrays(source: str, m: Motion) -> None:
+    """Raise one `BwmInputError` naming `source` if the arrays cannot form a clip."""
+    if not np.isfinite(m.fps) or m.fps <= 0:
+        raise BwmInputError(source, f"fps is {m.fps}", "store a positive frame rate as `fps`")
+    t = np.shape(m.root_pos_w)[0] if np.ndim(m.root_pos_w) else 0
+    expected = {"root_pos_w": (t, 3), "root_quat_w": (t, 4), "joint_pos": (t, len(m.joint_names))}
+    for name, shape in expected.items():
+        got = np.shape(getattr(m, name))
+        if got != shape:
+            raise BwmInputError(
+                source,
+                f"{name} has shape {got}, expected {shape}",
+                "write one row per frame with the documented columns",
+            )
+    if t < 2:
+        raise BwmInputError(source, f"the clip has {t} frame(s)", "a clip needs at least 2 frames")
+    for name in expected:
+        bad = ~np.isfinite(np.asarray(getattr(m, name), dtype=np.float64))
+        if bad.any():
+            frame = int(np.argwhere(bad)[0][0])
+            raise BwmInputError(
+                source,
+                f"{name} holds NaN or inf (first at frame {frame})",
+                "repair or drop those frames before importing",
+            )
+    norms = np.linalg.norm(np.asarray(m.root_quat_w, dtype=np.float64), axis=-1)
+    worst = int(np.argmax(np.abs(norms - 1.0)))
+    if abs(norms[worst] - 1.0) > UNIT_QUAT_TOLERANCE:
+        raise BwmInputError(
+            source,
+            f"root quaternion at frame {worst} has norm {norms[worst]:.4f}",
+            "store unit quaternions (check the w,x,y,z vs x,y,z,w order)",
+        )
