@@ -14,6 +14,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from bwm.errors import BwmInputError
@@ -43,14 +44,9 @@ class Box:
     @property
     def rotation(self) -> np.ndarray:
         """Rotation matrix, columns are the local axes in the world, shape (3, 3)."""
-        w, x, y, z = self.quat
-        return np.array(
-            [
-                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-            ]
-        )
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, self.quat)
+        return mat.reshape(3, 3)
 
     @property
     def normal(self) -> np.ndarray:
