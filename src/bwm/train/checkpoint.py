@@ -1,0 +1,62 @@
+"""Checkpoints: written atomically, carrying the config, the corpus hash and the code version."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+import torch
+
+import bwm
+from bwm.errors import BwmInputError
+
+
+def code_version() -> str:
+    """Bwm's version plus the git commit when run from a checkout."""
+    try:
+        root = Path(__file__).resolve().parents[3]
+        sha = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return f"{bwm.__version__}+{sha}" if sha else bwm.__version__
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> Path:
+    """torch.save to a temporary name in the same folder, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
+    """Read a checkpoint written by `save_checkpoint`; one clear error otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise BwmInputError(
+            path, "no such checkpoint", "train one with `bwm train` or check the path"
+        )
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:
+        raise BwmInputError(
+            path, f"not a readable checkpoint ({exc})", "use a file written by `bwm train`"
+        ) from None
+    if not isinstance(payload, dict) or "policy" not in payload or "train_cfg" not in payload:
+        raise BwmInputError(path, "not a bwm checkpoint", "use a file written by `bwm train`")
+    return payload

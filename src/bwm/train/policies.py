@@ -1,0 +1,220 @@
+"""The two actor-critics the runner trains: the Behavior World Model and the MLP baseline.
+
+Both expose the same three calls. `act` runs one rollout step for all environments and keeps
+whatever recurrent state the policy has; `prefix` returns that state, detached, at the start of
+a segment; `evaluate` recomputes a whole stored segment for a subset of environments, with
+gradients, attached to that prefix, and returns what the PPO loss needs plus the auxiliary
+losses.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from bwm.controller import Controller
+from bwm.model import BehaviorWorldModel, Critic, ModelCfg, action_log_prob, gmm_log_prob
+from bwm.model.encoder import masked_mean, mlp, reference_losses
+from bwm.train.config import R_SAFE_TRAINING, AuxLossCfg
+
+OBS_KEYS = ("window", "window_clean", "state", "prev_action", "critic", "episode_start")
+"""What the runner stores per step of the observation (the environment's `obs` mapping)."""
+
+
+class Act(NamedTuple):
+    """One rollout step's decision, per environment."""
+
+    action: Tensor
+    """Sampled action, (N, A)."""
+    log_prob: Tensor
+    """log pi(a | history), (N,)."""
+    value: Tensor
+    """V(critic obs), (N,)."""
+    mean: Tensor
+    """Action mean, (N, A)."""
+    log_std: Tensor
+    """Action log-std, (N, A)."""
+    fired: Tensor
+    """The deployment filter fired, bool (N,) (always False in training, R_safe = inf)."""
+
+
+class Evaluation(NamedTuple):
+    """A segment recomputed with gradients, leading shape (B, T)."""
+
+    log_prob: Tensor
+    entropy: Tensor
+    value: Tensor
+    mean: Tensor
+    log_std: Tensor
+    aux: dict[str, Tensor]
+    """Auxiliary losses (scalars, unweighted) by name; empty for the MLP."""
+
+
+def gaussian_entropy(log_std: Tensor) -> Tensor:
+    """Entropy of a diagonal Gaussian, summed over the last axis."""
+    return (log_std + 0.5 * math.log(2 * math.pi * math.e)).sum(-1)
+
+
+class BWMActorCritic(nn.Module):
+    """The Behavior World Model acting through the deployed `Controller` step."""
+
+    def __init__(
+        self, model_cfg: ModelCfg, critic_dim: int, aux: AuxLossCfg, num_envs: int
+    ) -> None:
+        super().__init__()
+        self.model = BehaviorWorldModel(model_cfg)
+        self.critic = Critic(critic_dim, model_cfg)
+        self.aux_cfg = aux
+        self.num_envs = num_envs
+        self.controller: Controller | None = None
+
+    def _controller(self) -> Controller:
+        if self.controller is None:
+            self.controller = Controller(self.model, R_SAFE_TRAINING, self.num_envs)
+        return self.controller
+
+    def prefix(self):
+        """A copy of the KV cache before the segment's first token.
+
+        A copy, because `step` writes the ring buffers in place as the segment is collected.
+        """
+        return self._controller().cache.detach().clone()
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, Tensor], generator: torch.Generator) -> Act:
+        """One rollout step: reset finished episodes' history, then the deployed step."""
+        ctrl = self._controller()
+        ctrl.reset(obs["episode_start"])
+        res = ctrl.step(
+            obs["window"], obs["state"], a_prev=obs["prev_action"], sample=True, generator=generator
+        )
+        out = res.out
+        log_prob = action_log_prob(res.action, out.action_mean, out.action_log_std)
+        return Act(
+            res.action,
+            log_prob,
+            self.critic(obs["critic"]),
+            out.action_mean,
+            out.action_log_std,
+            res.fired,
+        )
+
+    def evaluate(self, seg: dict[str, Tensor], prefix) -> Evaluation:
+        """Recompute a segment of B environments, (B, T, ...), attached to their prefix."""
+        z = self.model.encode(seg["window"])
+        out = self.model.forward_sequence(
+            seg["state"], seg["prev_action"], z, seg["episode_start"], prefix
+        )
+        # No transition is supervised across an episode boundary (paper 3.2, Eq. 2).
+        valid = ~seg["done"]
+        with torch.no_grad():
+            z_next = self.model.encode(seg["next_window"])
+        recon, cycle = reference_losses(self.model.encoder, z, seg["window_clean"])
+        next_state = (out.next_state - seg["next_state"]).square().sum(-1)
+        nll = -gmm_log_prob(z_next, out.logits, out.mu, out.log_sigma)
+        aux = {
+            "recon": recon,
+            "cycle": cycle,
+            "next_state": masked_mean(next_state, valid),
+            "gmm_nll": masked_mean(nll, valid),
+        }
+        return Evaluation(
+            action_log_prob(seg["action"], out.action_mean, out.action_log_std),
+            gaussian_entropy(out.action_log_std),
+            self.critic(seg["critic"]),
+            out.action_mean,
+            out.action_log_std,
+            aux,
+        )
+
+    def aux_loss(self, aux: dict[str, Tensor]) -> Tensor:
+        """The weighted sum of Eq. (2)'s auxiliary terms."""
+        w = self.aux_cfg
+        return (
+            w.recon * aux["recon"]
+            + w.cycle * aux["cycle"]
+            + w.next_state * aux["next_state"]
+            + w.gmm_nll * aux["gmm_nll"]
+        )
+
+    def rollout_state(self):
+        """What a bit-for-bit resume needs of the controller."""
+        return self._controller().state()
+
+    def load_rollout_state(self, state) -> None:
+        """Restore `rollout_state`."""
+        self._controller().load_state(state)
+
+
+class MLPActorCritic(nn.Module):
+    """BeyondMimic-style MLP tracker: current reference frame + proprioception + last action."""
+
+    def __init__(
+        self,
+        frame_dim: int,
+        state_dim: int,
+        action_dim: int,
+        critic_dim: int,
+        hidden: tuple[int, ...],
+        model_cfg: ModelCfg,
+    ) -> None:
+        super().__init__()
+        self.frame_dim = frame_dim
+        self.actor = mlp(frame_dim + state_dim + action_dim, hidden, action_dim)
+        self.log_std = nn.Parameter(torch.full((action_dim,), model_cfg.init_action_log_std))
+        self.critic = Critic(critic_dim, model_cfg)
+        with torch.no_grad():
+            self.actor[-1].weight.mul_(0.01)
+            self.actor[-1].bias.zero_()
+
+    def _mean(self, obs: dict[str, Tensor]) -> Tensor:
+        # Only the first frame of the window: the current reference, as BeyondMimic observes it.
+        x = torch.cat([obs["window"][..., : self.frame_dim], obs["state"], obs["prev_action"]], -1)
+        return self.actor(x)
+
+    def prefix(self) -> None:
+        """An MLP has no history."""
+        return None
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, Tensor], generator: torch.Generator) -> Act:
+        """One rollout step."""
+        mean = self._mean(obs)
+        log_std = self.log_std.expand_as(mean)
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        action = mean + log_std.exp() * noise
+        return Act(
+            action,
+            action_log_prob(action, mean, log_std),
+            self.critic(obs["critic"]),
+            mean,
+            log_std,
+            torch.zeros_like(action[:, 0], dtype=torch.bool),
+        )
+
+    def evaluate(self, seg: dict[str, Tensor], prefix: None) -> Evaluation:
+        """Recompute a segment (B, T, ...)."""
+        mean = self._mean(seg)
+        log_std = self.log_std.expand_as(mean)
+        return Evaluation(
+            action_log_prob(seg["action"], mean, log_std),
+            gaussian_entropy(log_std),
+            self.critic(seg["critic"]),
+            mean,
+            log_std,
+            {},
+        )
+
+    def aux_loss(self, aux: dict[str, Tensor]) -> Tensor:
+        """No auxiliary terms."""
+        return self.log_std.new_zeros(())
+
+    def rollout_state(self) -> None:
+        """Nothing to keep between steps."""
+        return None
+
+    def load_rollout_state(self, state: None) -> None:
+        """Nothing to restore."""

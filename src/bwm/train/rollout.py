@@ -1,0 +1,79 @@
+"""Rollout storage and collection: T steps of N environments, plus each segment's prefix."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from bwm.train.policies import OBS_KEYS
+
+
+@dataclass
+class Segment:
+    """One rollout segment: every array is (N, T, ...) with environments first."""
+
+    data: dict[str, Tensor]
+    """Observations, actions, log-probs, values, rewards, dones, next states and windows."""
+    prefix: object
+    """The policy's detached recurrent state before the segment (a KV cache, or None)."""
+    last_value: Tensor
+    """V of the observation after the segment, (N,)."""
+    infos: list[dict] = field(default_factory=list)
+    """The environment's per-step info mappings (for logging)."""
+
+    def select(self, env_ids: Tensor) -> tuple[dict[str, Tensor], object]:
+        """The minibatch of environments `env_ids`: (B, T, ...) arrays and their prefix."""
+        data = {k: v[env_ids] for k, v in self.data.items()}
+        prefix = None if self.prefix is None else self.prefix.select(env_ids)
+        return data, prefix
+
+
+def as_obs_dict(obs) -> dict[str, Tensor]:
+    """The environment's observation as a dict (it may be a mapping or a dataclass)."""
+    if isinstance(obs, dict):
+        return obs
+    return {f.name: getattr(obs, f.name) for f in dataclasses.fields(obs)}
+
+
+def _obs(obs: dict[str, Tensor]) -> dict[str, Tensor]:
+    out = {k: obs[k] for k in OBS_KEYS if k in obs}
+    out.setdefault("window_clean", obs["window"])
+    return out
+
+
+def collect(
+    env, policy, obs: dict[str, Tensor], steps: int, generator: torch.Generator
+) -> tuple[Segment, dict[str, Tensor]]:
+    """Step `env` for `steps` control steps with `policy`; return the segment and the last obs."""
+    prefix = policy.prefix()
+    rows: list[dict[str, Tensor]] = []
+    infos = []
+    for _ in range(steps):
+        act = policy.act(obs, generator)
+        next_obs, reward, done, info = env.step(act.action)
+        next_obs = as_obs_dict(next_obs)
+        row = _obs(obs)
+        row.update(
+            action=act.action,
+            log_prob=act.log_prob,
+            value=act.value,
+            mean=act.mean,
+            log_std=act.log_std,
+            reward=reward,
+            done=done,
+            fired=act.fired,
+            next_state=next_obs["state"],
+            next_window=next_obs["window"],
+        )
+        if "time_out" in info:
+            row["time_out"] = info["time_out"]
+        rows.append(row)
+        infos.append(info)
+        obs = next_obs
+    with torch.no_grad():
+        last_value = policy.critic(obs["critic"])
+    data = {k: torch.stack([r[k] for r in rows], dim=1) for k in rows[0]}
+    return Segment(data, prefix, last_value, infos), obs

@@ -1,0 +1,225 @@
+"""The training loop: collect a segment, update with sequence-level PPO, log, checkpoint.
+
+Sequence-level update (paper 3.5): minibatches are sets of environments with their whole
+segment; each is recomputed with gradients by the policy's `evaluate`, attached to the detached
+prefix saved at the segment's start, so the attention context in the update is exactly the one
+the policy acted under (the first epoch's ratio is 1 to rounding).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from bwm.train import distributed as dist
+from bwm.train.checkpoint import code_version, load_checkpoint, save_checkpoint
+from bwm.train.config import TrainCfg
+from bwm.train.gae import compute_gae
+from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
+from bwm.train.rollout import Segment, as_obs_dict, collect
+
+
+class NonFiniteError(RuntimeError):
+    """A tensor became NaN or inf; training stopped and the last good checkpoint is kept."""
+
+
+def _check_finite(named: dict[str, Tensor], where: str, last_good: Path | None) -> None:
+    # One host sync per call; called a few times per iteration, never per step.
+    flags = torch.stack([torch.isfinite(t).all() for t in named.values()])
+    if not bool(flags.all()):
+        bad = [n for n, ok in zip(named, flags.tolist(), strict=True) if not ok]
+        keep = f"; the last good checkpoint is {last_good}" if last_good else ""
+        raise NonFiniteError(f"non-finite values in {', '.join(bad)} ({where}){keep}")
+
+
+class Runner:
+    """Owns the environment, the actor-critic, the optimiser and the run's bookkeeping."""
+
+    def __init__(
+        self,
+        cfg: TrainCfg,
+        env,
+        policy,
+        *,
+        corpus_hash: str = "",
+        writer=None,
+        obs: dict | None = None,
+    ) -> None:
+        self.cfg, self.env, self.policy, self.writer = cfg, env, policy, writer
+        self.corpus_hash = corpus_hash
+        self.device = torch.device(cfg.device)
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.ppo.learning_rate)
+        self.lr = cfg.ppo.learning_rate
+        self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed + dist.rank())
+        self.iteration = 0
+        self.last_good: Path | None = None
+        self.history: list[dict[str, float]] = []
+        dist.broadcast_parameters(policy)
+        self.obs = as_obs_dict(obs if obs is not None else env.reset())
+
+    # ---- one iteration -------------------------------------------------------------------
+    def advantages(self, seg: Segment) -> tuple[Tensor, Tensor]:
+        """GAE with time-outs bootstrapped (a time-out is not a failure)."""
+        d, ppo = seg.data, self.cfg.ppo
+        reward = d["reward"]
+        if "time_out" in d:
+            reward = reward + ppo.gamma * d["value"] * d["time_out"].to(reward.dtype)
+        return compute_gae(reward, d["value"], d["done"], seg.last_value, ppo.gamma, ppo.lam)
+
+    def update(self, seg: Segment) -> dict[str, float]:
+        """PPO epochs over environment minibatches; returns mean losses and statistics."""
+        ppo = self.cfg.ppo
+        adv, returns = self.advantages(seg)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        n = adv.shape[0]
+        sums: dict[str, Tensor] = {}
+        count = 0
+        for _ in range(ppo.num_epochs):
+            perm = torch.randperm(n, generator=self.generator, device=self.device)
+            for ids in perm.chunk(ppo.num_minibatches):
+                stats = self._minibatch(seg, ids, adv[ids], returns[ids])
+                for k, v in stats.items():
+                    sums[k] = sums.get(k, 0.0) + v.detach()
+                count += 1
+        return {k: float(v) / count for k, v in sums.items()}
+
+    def _minibatch(self, seg: Segment, ids: Tensor, adv: Tensor, returns: Tensor) -> dict:
+        ppo = self.cfg.ppo
+        data, prefix = seg.select(ids)
+        ev = self.policy.evaluate(data, prefix)
+        surrogate, ratio = surrogate_loss(ev.log_prob, data["log_prob"], adv, ppo.clip_param)
+        v_loss = value_loss(ev.value, data["value"], returns, ppo.clip_param)
+        entropy = ev.entropy.mean()
+        aux = self.policy.aux_loss(ev.aux)
+        loss = surrogate + ppo.value_loss_coef * v_loss - ppo.entropy_coef * entropy + aux
+        _check_finite({"loss": loss}, f"iteration {self.iteration}", self.last_good)
+        with torch.no_grad():
+            kl = dist.mean(gaussian_kl(data["mean"], data["log_std"], ev.mean, ev.log_std))
+        self.lr = adapt_learning_rate(self.lr, float(kl), ppo.desired_kl, ppo.lr_bounds)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.lr
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        dist.average_gradients(self.policy)
+        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), ppo.max_grad_norm)
+        self.optimizer.step()
+        stats = {
+            "loss/surrogate": surrogate,
+            "loss/value": v_loss,
+            "loss/entropy": entropy,
+            "loss/aux_total": aux,
+            "ppo/kl": kl,
+            "ppo/ratio_mean": ratio.mean(),
+            "ppo/ratio_max_dev": (ratio - 1).abs().max(),
+        }
+        stats.update({f"loss/{k}": v for k, v in ev.aux.items()})
+        return stats
+
+    def iterate(self) -> dict[str, float]:
+        """Collect one segment and update; return the logged scalars."""
+        t0 = time.perf_counter()
+        seg, self.obs = collect(
+            self.env, self.policy, self.obs, self.cfg.ppo.num_steps_per_env, self.generator
+        )
+        _check_finite(
+            {k: seg.data[k] for k in ("reward", "value", "state", "window")},
+            f"rollout of iteration {self.iteration}",
+            self.last_good,
+        )
+        t1 = time.perf_counter()
+        stats = self.update(seg)
+        t2 = time.perf_counter()
+        _check_finite(
+            dict(self.policy.named_parameters()), f"after update {self.iteration}", self.last_good
+        )
+        steps = seg.data["reward"].numel()
+        stats.update(self._rollout_stats(seg))
+        stats.update(
+            {
+                "perf/env_steps_per_s": steps * dist.world_size() / (t1 - t0),
+                "perf/update_s": t2 - t1,
+                "perf/iteration_s": t2 - t0,
+                "perf/policy_steps_per_s": steps * dist.world_size() / (t2 - t0),
+                "ppo/learning_rate": self.lr,
+            }
+        )
+        self.iteration += 1
+        return stats
+
+    def _rollout_stats(self, seg: Segment) -> dict[str, float]:
+        d = seg.data
+        out = {
+            "reward/total": float(d["reward"].mean()),
+            "filter/fire_rate": float(d["fired"].float().mean()),
+        }
+        for key in seg.infos[0] if seg.infos else ():
+            if key.startswith(("reward/", "episode/")):
+                out[key] = float(torch.stack([i[key].float().mean() for i in seg.infos]).mean())
+        return out
+
+    # ---- the run -------------------------------------------------------------------------
+    def learn(self, progress=None) -> list[dict[str, float]]:
+        """Run until `cfg.iterations`; checkpoint every `save_interval` and at the end."""
+        while self.iteration < self.cfg.iterations:
+            stats = self.iterate()
+            self.history.append(stats)
+            if self.writer is not None and dist.rank() == 0:
+                for k, v in stats.items():
+                    self.writer.add_scalar(k, v, self.iteration)
+            if progress is not None:
+                progress(self.iteration, stats)
+            if (
+                self.iteration % self.cfg.save_interval == 0
+                or self.iteration == self.cfg.iterations
+            ):
+                self.save(self.cfg.out_dir / f"model_{self.iteration:06d}.pt")
+        return self.history
+
+    def state(self) -> dict:
+        """Everything a bit-for-bit resume needs."""
+        env_state = self.env.state_dict() if hasattr(self.env, "state_dict") else None
+        return {
+            "policy": self.policy.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "lr": self.lr,
+            "iteration": self.iteration,
+            "generator": self.generator.get_state(),
+            "rollout_state": self.policy.rollout_state(),
+            "obs": self.obs,
+            "env": env_state,
+            "history": self.history,
+            "train_cfg": dataclasses.asdict(self.cfg),
+            "corpus_hash": self.corpus_hash,
+            "code_version": code_version(),
+        }
+
+    def save(self, path: Path) -> Path | None:
+        """Write a checkpoint (rank 0 only) and a `latest.pt` beside it."""
+        if dist.rank() != 0:
+            return None
+        payload = self.state()
+        save_checkpoint(path, payload)
+        save_checkpoint(path.parent / "latest.pt", payload)
+        self.last_good = path
+        return path
+
+    def resume(self, path: Path) -> None:
+        """Continue the run saved in `path` exactly."""
+        ck = load_checkpoint(path, self.device)
+        self.policy.load_state_dict(ck["policy"])
+        self.optimizer.load_state_dict(ck["optimizer"])
+        self.lr, self.iteration, self.history = ck["lr"], ck["iteration"], ck["history"]
+        self.generator.set_state(ck["generator"])
+        self.policy.load_rollout_state(ck["rollout_state"])
+        if ck["env"] is not None:
+            self.env.load_state_dict(ck["env"])
+        self.obs = ck["obs"]
+        self.last_good = Path(path)
+
+    def init_from(self, path: Path) -> None:
+        """Start from another run's weights (fine-tuning); everything else is fresh."""
+        self.policy.load_state_dict(load_checkpoint(path, self.device)["policy"])
