@@ -1,0 +1,126 @@
+"""The four evaluation splits of paper 4.1, built from any corpus manifest.
+
+- standard: flat-ground clips held out from training (a seeded fraction);
+- terrain: clips with terrain, evaluated with their boxes loaded;
+- ood: implausible references made from the standard clips, cycling through every OOD kind;
+- fall: the standard clips again, started from fallen poses.
+
+`build_splits` writes one corpus manifest per split (so every tool reads them the same way),
+the training manifest of what is left, and `splits.json` saying which split starts fallen.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from bwm.eval.ood import OOD_KINDS, OODCfg, make_ood
+from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
+from bwm.motion.io import read_motion, write_npz
+from bwm.robots import get_robot
+from bwm.robots.model import RobotModel
+
+SPLITS = ("standard", "terrain", "ood", "fall")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SplitCfg:
+    """How the splits are drawn."""
+
+    standard_fraction: float = 0.25
+    """Fraction of the flat clips held out as Standard (at least one)."""
+    ood_per_clip: int = 1
+    """OOD variants made from each Standard clip."""
+    seed: int = 0
+    """Seed of the hold-out draw and the OOD generators."""
+    ood: OODCfg = field(default_factory=OODCfg)
+    """Strength of the OOD perturbations."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.standard_fraction < 1:
+            raise ValueError("standard_fraction must be in (0, 1)")
+
+
+def _absolute(corpus: Corpus, clip: ClipEntry) -> ClipEntry:
+    terrain = None if clip.terrain is None else str(corpus.path(clip.terrain))
+    return replace(clip, motion=str(corpus.path(clip.motion)), terrain=terrain)
+
+
+def _hold_out(flat: list[ClipEntry], cfg: SplitCfg) -> list[ClipEntry]:
+    gen = np.random.default_rng(cfg.seed)
+    count = max(1, round(cfg.standard_fraction * len(flat)))
+    picks = sorted(gen.choice(len(flat), size=min(count, len(flat)), replace=False))
+    return [flat[i] for i in picks]
+
+
+def _ood_clips(standard: list[ClipEntry], out: Path, cfg: SplitCfg, rm: RobotModel):
+    kinds = list(OOD_KINDS)
+    clips, n = [], 0
+    for clip in standard:
+        motion = read_motion(clip.motion, rm.robot.joint_names)
+        for _ in range(cfg.ood_per_clip):
+            kind = kinds[n % len(kinds)]
+            bad = make_ood(motion, kind, seed=cfg.seed * 1000 + n, cfg=cfg.ood)
+            write_npz(out / f"{bad.name}.npz", bad, rm)
+            clips.append(
+                ClipEntry(
+                    name=bad.name,
+                    motion=f"{bad.name}.npz",
+                    num_frames=bad.num_frames,
+                    duration_s=bad.duration_s,
+                    label="flat",
+                    source=f"ood:{kind} of {clip.name}",
+                )
+            )
+            n += 1
+    return clips
+
+
+def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict[str, Corpus]:
+    """Write the four split manifests, the training manifest and `splits.json` under `out`."""
+    cfg = cfg or SplitCfg()
+    rm = RobotModel.build(get_robot(corpus.robot))
+    clips = [_absolute(corpus, c) for c in corpus.clips]
+    flat = [c for c in clips if c.terrain is None and c.label in (None, "flat")]
+    standard = _hold_out(flat, cfg) if flat else []
+    held = {c.name for c in standard}
+    terrain = [c for c in clips if c.terrain is not None]
+    (out / "ood").mkdir(parents=True, exist_ok=True)
+    splits = {
+        "standard": Corpus(root=out / "standard", robot=corpus.robot, clips=tuple(standard)),
+        "terrain": Corpus(root=out / "terrain", robot=corpus.robot, clips=tuple(terrain)),
+        "ood": Corpus(
+            root=out / "ood",
+            robot=corpus.robot,
+            clips=tuple(_ood_clips(standard, out / "ood", cfg, rm)),
+        ),
+        "fall": Corpus(root=out / "fall", robot=corpus.robot, clips=tuple(standard)),
+    }
+    train = Corpus(
+        root=out / "train", robot=corpus.robot, clips=tuple(c for c in clips if c.name not in held)
+    )
+    for name, split in {**splits, "train": train}.items():
+        save_corpus(split, out / name / "manifest.json")
+    meta = {
+        "splits": {
+            s: {
+                "manifest": f"{s}/manifest.json",
+                "fallen_start": s == "fall",
+                "clips": len(splits[s].clips),
+            }
+            for s in SPLITS
+        },
+        "train": "train/manifest.json",
+        "seed": cfg.seed,
+    }
+    (out / "splits.json").write_text(json.dumps(meta, indent=1) + "\n")
+    return splits
+
+
+def load_split(out: Path, name: str) -> tuple[Corpus, bool]:
+    """A split written by `build_splits`: its corpus and whether it starts fallen."""
+    meta = json.loads((out / "splits.json").read_text())["splits"][name]
+    return load_corpus(out / meta["manifest"]), bool(meta["fallen_start"])
