@@ -29,6 +29,8 @@ register_command(
 )
 register_command("motion info", "bwm.cli.motion", "info", "Summarise and validate motion files.")
 register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
+register_command("train", "bwm.cli.train", "train", "Train a policy with sequence-level PPO.")
+register_command("export", "bwm.cli.export", "export", "Export the deployed step to ONNX.")
 register_command("motion import", "bwm.cli.motion", "import_", "Import motion files into a corpus.")
 
 
