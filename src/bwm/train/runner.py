@@ -151,14 +151,25 @@ class Runner:
         return stats
 
     def _rollout_stats(self, seg: Segment) -> dict[str, float]:
+        """Segment means of the reward, of each reward term and of finished episodes' lengths.
+
+        Terms come from `info["reward_terms"]`, lengths from `info["episode_steps"]` where done.
+        """
         d = seg.data
         out = {
             "reward/total": float(d["reward"].mean()),
             "filter/fire_rate": float(d["fired"].float().mean()),
         }
-        for key in seg.infos[0] if seg.infos else ():
-            if key.startswith(("reward/", "episode/")):
-                out[key] = float(torch.stack([i[key].float().mean() for i in seg.infos]).mean())
+        terms = [i["reward_terms"] for i in seg.infos if "reward_terms" in i]
+        for name in terms[0] if terms else ():
+            out[f"reward/{name}"] = float(torch.stack([t[name] for t in terms]).float().mean())
+        lengths = [
+            i["episode_steps"][done]
+            for i, done in zip(seg.infos, d["done"].unbind(1), strict=True)
+            if "episode_steps" in i
+        ]
+        if lengths and sum(len(x) for x in lengths):
+            out["episode/length"] = float(torch.cat(lengths).float().mean())
         return out
 
     # ---- the run -------------------------------------------------------------------------
