@@ -5,26 +5,21 @@ from __future__ import annotations
 from pathlib import Path
 
 from bwm.errors import BwmInputError
-from bwm.model import BehaviorWorldModel, ModelCfg
+from bwm.model import BehaviorWorldModel
 from bwm.train.checkpoint import load_checkpoint
-
-
-def _model_cfg(raw: dict) -> ModelCfg:
-    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()}
-    return ModelCfg(**fields)
 
 
 def load_bwm(path: str | Path, device: str = "cpu") -> BehaviorWorldModel:
     """The Behavior World Model saved by `bwm train` (the critic is dropped)."""
     ck = load_checkpoint(path, device)
     cfg = ck["train_cfg"]
-    if cfg.get("policy") != "bwm":
+    if cfg.policy != "bwm":
         raise BwmInputError(
             path,
-            f"holds a {cfg.get('policy')!r} policy, not the BWM",
+            f"holds a {cfg.policy!r} policy, not the BWM",
             "use a checkpoint trained with `--policy bwm`",
         )
-    model = BehaviorWorldModel(_model_cfg(cfg["model"])).to(device)
+    model = BehaviorWorldModel(cfg.model).to(device)
     prefix = "model."
     model.load_state_dict(
         {k[len(prefix) :]: v for k, v in ck["policy"].items() if k.startswith(prefix)}

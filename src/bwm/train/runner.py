@@ -204,7 +204,8 @@ class Runner:
             "obs": self.obs,
             "env": env_state,
             "history": self.history,
-            "train_cfg": dataclasses.asdict(self.cfg),
+            "train_cfg": self.cfg,
+            "train_cfg_dict": dataclasses.asdict(self.cfg),
             "corpus_hash": self.corpus_hash,
             "code_version": code_version(),
         }
