@@ -6,8 +6,6 @@ import pytest
 import torch
 
 from bwm.eval.metrics import (
-    FailureCfg,
-    failed_frames,
     jerk_rad_s3,
     mpkpe_mm,
     recovered,
@@ -69,34 +67,13 @@ def test_jerk_of_a_cubic_is_six_a():
     assert jerk_rad_s3(q, _valid(), dt).item() == pytest.approx(expected.item(), rel=1e-6)
 
 
-def test_a_fall_at_frame_k_fails_but_is_scored_to_the_end():
-    cfg = FailureCfg()
-    ref_z = torch.full((1, T), 0.75)
-    robot_z = ref_z.clone()
-    robot_z[0, 20:] = 0.2  # falls at frame 20 and stays down
-    g = -torch.ones(1, T)
-    ee = torch.zeros(1, T, 4)
-    failed = failed_frames(robot_z, ref_z, g, g, ee, ee, cfg)
-    assert failed[0, :20].sum() == 0 and failed[0, 20:].all()
-    assert not success(failed, _valid()).item()
-    # The error metric still covers every frame: 30 of 50 frames 0.55 m off.
-    err = root_pos_mm(
-        torch.stack([0 * robot_z, 0 * robot_z, robot_z], -1),
-        torch.stack([0 * ref_z, 0 * ref_z, ref_z], -1),
-        _valid(),
-    )
-    assert err.item() == pytest.approx(1000 * 0.55 * 30 / 50)
-
-
-def test_tilt_and_end_effector_criteria():
-    cfg = FailureCfg()
-    z = torch.zeros(1, 3)
-    g_ref = -torch.ones(1, 3)
-    g_robot = torch.tensor([[-1.0, -0.15, -1.0]])  # 0.85 > 0.8 at frame 1
-    ee_ref = torch.zeros(1, 3, 2)
-    ee_robot = torch.tensor([[[0.0, 0.0], [0.0, 0.0], [0.0, 0.3]]])  # frame 2
-    failed = failed_frames(z, z, g_robot, g_ref, ee_robot, ee_ref, cfg)
-    assert failed.tolist() == [[False, True, True]]
+def test_a_failed_frame_fails_the_clip():
+    failed = torch.zeros(2, T, dtype=torch.bool)
+    failed[0, 20:] = True
+    valid = _valid(2)
+    valid[1, 40:] = False
+    failed[1, 45] = True  # in the padding: does not count
+    assert success(failed, valid).tolist() == [False, True]
 
 
 def test_fall_split_recovery_needs_two_seconds_of_tracking_to_the_end():

@@ -3,35 +3,17 @@
 Every function takes a batch of clips padded to a common length T with a `valid` mask
 (B, T) (True on the clip's own frames) and returns one value per clip, (B,). Positions are in
 metres and results in the paper's units: MPKPE, RootPos in mm, RootVel in mm/s, Jerk in rad/s^3.
+Which frames fail is decided by the environment's own deviation criterion
+(`bwm.env.terminations.deviation_terms`), so evaluation and training can never disagree on it.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 
-@dataclass(frozen=True, kw_only=True)
-class FailureCfg:
-    """The deviation-from-reference criterion of SR (mjlab / BeyondMimic thresholds)."""
-
-    anchor_height_m: float = 0.25  # mjlab / BeyondMimic bad_anchor_pos_z_only
-    """Root height error beyond which a frame fails."""
-    anchor_tilt: float = 0.8  # mjlab / BeyondMimic bad_anchor_ori
-    """Difference of the z components of projected gravity beyond which a frame fails."""
-    end_effector_height_m: float = 0.25  # mjlab / BeyondMimic bad_motion_body_pos_z_only
-    """Height error of any end effector beyond which a frame fails."""
-    recovery_hold_s: float = 2.0  # issue 7: Fall SR needs >= 2 s of tracking to the end
-    """On Fall, the robot must track for this long at the end of the clip to count."""
-
-    def __post_init__(self) -> None:
-        if min(self.anchor_height_m, self.anchor_tilt, self.end_effector_height_m) <= 0:
-            raise ValueError("failure thresholds must be positive")
-
-
-def _masked_mean(x: Tensor, valid: Tensor) -> Tensor:
+def masked_time_mean(x: Tensor, valid: Tensor) -> Tensor:
     """Mean over the frame axis 1 of x (B, T) where valid (B, T)."""
     w = valid.to(x.dtype)
     return (x * w).sum(1) / w.sum(1).clamp_min(1.0)
@@ -40,7 +22,7 @@ def _masked_mean(x: Tensor, valid: Tensor) -> Tensor:
 def mpkpe_mm(robot_pos_w: Tensor, ref_pos_w: Tensor, valid: Tensor) -> Tensor:
     """Mean per-keypoint world position error, (B, T, K, 3) twice -> (B,) in mm."""
     err = (robot_pos_w - ref_pos_w).norm(dim=-1).mean(-1)
-    return 1000.0 * _masked_mean(err, valid)
+    return 1000.0 * masked_time_mean(err, valid)
 
 
 def root_relative_mpkpe_mm(
@@ -50,17 +32,17 @@ def root_relative_mpkpe_mm(
     rel = (robot_pos_w - robot_pos_w[:, :, root : root + 1]) - (
         ref_pos_w - ref_pos_w[:, :, root : root + 1]
     )
-    return 1000.0 * _masked_mean(rel.norm(dim=-1).mean(-1), valid)
+    return 1000.0 * masked_time_mean(rel.norm(dim=-1).mean(-1), valid)
 
 
 def root_pos_mm(robot_root_w: Tensor, ref_root_w: Tensor, valid: Tensor) -> Tensor:
     """Mean root position error, (B, T, 3) twice -> (B,) in mm."""
-    return 1000.0 * _masked_mean((robot_root_w - ref_root_w).norm(dim=-1), valid)
+    return 1000.0 * masked_time_mean((robot_root_w - ref_root_w).norm(dim=-1), valid)
 
 
 def root_vel_mm_s(robot_vel_w: Tensor, ref_vel_w: Tensor, valid: Tensor) -> Tensor:
     """Mean root linear-velocity error, (B, T, 3) twice -> (B,) in mm/s."""
-    return 1000.0 * _masked_mean((robot_vel_w - ref_vel_w).norm(dim=-1), valid)
+    return 1000.0 * masked_time_mean((robot_vel_w - ref_vel_w).norm(dim=-1), valid)
 
 
 def jerk_rad_s3(joint_pos: Tensor, valid: Tensor, dt_s: float = 0.02) -> Tensor:
@@ -71,33 +53,7 @@ def jerk_rad_s3(joint_pos: Tensor, valid: Tensor, dt_s: float = 0.02) -> Tensor:
     """
     d3 = joint_pos[:, 3:] - 3 * joint_pos[:, 2:-1] + 3 * joint_pos[:, 1:-2] - joint_pos[:, :-3]
     ok = valid[:, 3:] & valid[:, 2:-1] & valid[:, 1:-2] & valid[:, :-3]
-    return _masked_mean(d3.abs().mean(-1) / dt_s**3, ok)
-
-
-def failed_frames(
-    robot_root_z: Tensor,
-    ref_root_z: Tensor,
-    robot_gravity_z: Tensor,
-    ref_gravity_z: Tensor,
-    robot_ee_z: Tensor,
-    ref_ee_z: Tensor,
-    cfg: FailureCfg,
-) -> Tensor:
-    """Frames that violate the deviation criterion, bool (B, T).
-
-    Args:
-        robot_root_z: Robot root height, (B, T).
-        ref_root_z: Reference root height, (B, T).
-        robot_gravity_z: z component of gravity projected into the root frame, (B, T).
-        ref_gravity_z: The same for the reference root, (B, T).
-        robot_ee_z: Robot end-effector heights, (B, T, E).
-        ref_ee_z: Reference end-effector heights, (B, T, E).
-        cfg: Thresholds.
-    """
-    height = (robot_root_z - ref_root_z).abs() > cfg.anchor_height_m
-    tilt = (robot_gravity_z - ref_gravity_z).abs() > cfg.anchor_tilt
-    ee = ((robot_ee_z - ref_ee_z).abs() > cfg.end_effector_height_m).any(-1)
-    return height | tilt | ee
+    return masked_time_mean(d3.abs().mean(-1) / dt_s**3, ok)
 
 
 def success(failed: Tensor, valid: Tensor) -> Tensor:
