@@ -1,0 +1,229 @@
+"""MuJoCo C backend: one MjModel and MjData per environment, stepped over a thread pool.
+
+`mj_step` releases the GIL, so `num_threads` Python threads each stepping a contiguous chunk
+of environments run in parallel (notes/building-blocks 4: 1.67x on 2 cores). This was chosen
+over `mujoco.rollout`'s persistent pool (2.1x on bare stepping) because rollout returns only
+the physics state: body poses and velocities would need a second, GIL-bound `mj_kinematics`
+pass per environment, and its warmstart is not carried between calls, so it would not be
+bit-identical to the plain `mj_step` loop that evaluation replays. Each environment owns its
+model copy, which is what per-environment friction, mass and box sizes need.
+
+After the substeps each worker runs `mj_kinematics`, `mj_comPos` and `mj_comVel` so body poses
+and velocities describe the state the policy sees (cheap next to a step: no collision, no
+constraint solve), and copies the state into preallocated arrays exposed as torch tensors.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from concurrent.futures import ThreadPoolExecutor
+
+import mujoco
+import numpy as np
+import torch
+
+from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, scene_info
+from bwm.sim.scene import SceneModel
+
+
+def box_bounds(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding radius (...,) and local AABB half sizes (..., 3) of boxes (..., 3)."""
+    return np.linalg.norm(half_extents, axis=-1), half_extents
+
+
+class MujocoSim:
+    """`Sim` on MuJoCo C; tensors live on the CPU (moved to `device` if another is asked)."""
+
+    def __init__(
+        self, scene: SceneModel, num_envs: int, *, num_threads: int = 2, device: str = "cpu"
+    ) -> None:
+        """Copy the scene model per environment and start the thread pool.
+
+        Args:
+            scene: The compiled scene.
+            num_envs: Number of worlds.
+            num_threads: Worker threads (one chunk of environments each).
+            device: Torch device of the returned tensors.
+        """
+        self.scene = scene
+        self.info: SceneInfo = scene_info(scene)
+        self.num_envs = num_envs
+        self.device = torch.device(device)
+        self.models = [copy.copy(scene.model) for _ in range(num_envs)]
+        self.datas = [mujoco.MjData(m) for m in self.models]
+        m = scene.model
+        self._buf = {
+            "qpos": np.zeros((num_envs, m.nq)),
+            "qvel": np.zeros((num_envs, m.nv)),
+            "xpos": np.zeros((num_envs, m.nbody, 3)),
+            "xquat": np.zeros((num_envs, m.nbody, 4)),
+            "xmat": np.zeros((num_envs, m.nbody, 9)),
+            "cvel": np.zeros((num_envs, m.nbody, 6)),
+            "subtree_com": np.zeros((num_envs, m.nbody, 3)),
+            "sensordata": np.zeros((num_envs, m.nsensordata)),
+        }
+        self._tensors = {k: torch.from_numpy(v) for k, v in self._buf.items()}
+        self._ctrl = np.zeros((num_envs, m.nu))
+        self._act = scene.actuator_ids
+        self._box_geoms = scene.box_geom_ids
+        self._box_mocap = scene.box_mocap_ids
+        # MuJoCo C's midphase reads each body's bounding-volume tree, built at compile time
+        # from geom sizes: a resized slot needs its (single-node) tree updated too.
+        self._box_bvh = scene.model.body_bvhadr[scene.model.geom_bodyid[self._box_geoms]]
+        num_threads = max(1, min(num_threads, num_envs))
+        bounds = np.linspace(0, num_envs, num_threads + 1).astype(int)
+        self._chunks = [range(a, b) for a, b in itertools.pairwise(bounds)]
+        self._pool = ThreadPoolExecutor(num_threads) if num_threads > 1 else None
+        for i in range(num_envs):
+            mujoco.mj_forward(self.models[i], self.datas[i])
+            self._copy_out(i)
+
+    def _copy_out(self, i: int) -> None:
+        d, b = self.datas[i], self._buf
+        b["qpos"][i] = d.qpos
+        b["qvel"][i] = d.qvel
+        b["xpos"][i] = d.xpos
+        b["xquat"][i] = d.xquat
+        b["xmat"][i] = d.xmat
+        b["cvel"][i] = d.cvel
+        b["subtree_com"][i] = d.subtree_com
+        b["sensordata"][i] = d.sensordata
+
+    def _run_chunk(self, envs: range, nstep: int) -> None:
+        for i in envs:
+            m, d = self.models[i], self.datas[i]
+            d.ctrl[self._act] = self._ctrl[i]
+            mujoco.mj_step(m, d, nstep)
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_comVel(m, d)
+            self._copy_out(i)
+
+    def step(self, pd_targets: torch.Tensor) -> None:
+        """Hold PD targets (num_envs, J) for `decimation` physics steps, then refresh."""
+        self._ctrl[:] = pd_targets.detach().to("cpu", torch.float64).numpy()
+        nstep = self.info.decimation
+        if self._pool is None:
+            self._run_chunk(range(self.num_envs), nstep)
+            return
+        for f in [self._pool.submit(self._run_chunk, c, nstep) for c in self._chunks]:
+            f.result()
+
+    def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
+        """Teleport envs (B,) to qpos (B, nq) and qvel (B, nv), clear warmstarts, forward."""
+        qpos_np = qpos.detach().to("cpu", torch.float64).numpy()
+        qvel_np = qvel.detach().to("cpu", torch.float64).numpy()
+        for row, i in enumerate(env_ids.tolist()):
+            m, d = self.models[i], self.datas[i]
+            d.qpos[:] = qpos_np[row]
+            d.qvel[:] = qvel_np[row]
+            d.qacc_warmstart[:] = 0.0
+            d.act[:] = 0.0
+            d.time = 0.0
+            mujoco.mj_forward(m, d)
+            self._copy_out(i)
+
+    def set_boxes(
+        self,
+        env_ids: torch.Tensor,
+        centers: torch.Tensor,
+        quats: torch.Tensor,
+        half_extents: torch.Tensor,
+    ) -> None:
+        """Pose and size the K slots of envs (B,): (B, K, 3), (B, K, 4), (B, K, 3)."""
+        c = centers.detach().to("cpu", torch.float64).numpy()
+        q = quats.detach().to("cpu", torch.float64).numpy()
+        h = half_extents.detach().to("cpu", torch.float64).numpy()
+        rbound, aabb_half = box_bounds(h)
+        g = self._box_geoms
+        for row, i in enumerate(env_ids.tolist()):
+            m, d = self.models[i], self.datas[i]
+            d.mocap_pos[self._box_mocap] = c[row]
+            d.mocap_quat[self._box_mocap] = q[row]
+            m.geom_size[g] = h[row]
+            m.geom_rbound[g] = rbound[row]
+            m.geom_aabb[g, :3] = 0.0
+            m.geom_aabb[g, 3:] = aabb_half[row]
+            m.bvh_aabb[self._box_bvh, :3] = 0.0
+            m.bvh_aabb[self._box_bvh, 3:] = aabb_half[row]
+            mujoco.mj_kinematics(m, d)
+
+    def set_external_wrench(
+        self,
+        env_ids: torch.Tensor,
+        body_ids: torch.Tensor,
+        force_w: torch.Tensor,
+        torque_w: torch.Tensor,
+    ) -> None:
+        """Persistent world-frame force and torque (B, nb, 3) at the bodies' CoMs."""
+        wrench = torch.cat([force_w, torque_w], dim=-1).detach().to("cpu", torch.float64).numpy()
+        b = body_ids.cpu().numpy()
+        for row, i in enumerate(env_ids.tolist()):
+            self.datas[i].xfrc_applied[b] = wrench[row]
+
+    def set_model_field(
+        self, env_ids: torch.Tensor, field: str, ids: torch.Tensor, values: torch.Tensor
+    ) -> None:
+        """Write `field` rows `ids` of envs (B,) with values (B, len(ids), ...)."""
+        if field not in MODEL_FIELDS:
+            raise ValueError(f"{field!r} is not one of {MODEL_FIELDS}")
+        v = values.detach().to("cpu", torch.float64).numpy()
+        idx = ids.cpu().numpy()
+        for row, i in enumerate(env_ids.tolist()):
+            getattr(self.models[i], field)[idx] = v[row]
+
+    def recompute_constants(self) -> None:
+        """`mj_setConst` per model (it poses the data at qpos0: call before `set_state`)."""
+        for m, d in zip(self.models, self.datas, strict=True):
+            mujoco.mj_setConst(m, d)
+
+    @property
+    def qpos(self) -> torch.Tensor:
+        """(num_envs, nq)."""
+        return self._get("qpos")
+
+    @property
+    def qvel(self) -> torch.Tensor:
+        """(num_envs, nv)."""
+        return self._get("qvel")
+
+    @property
+    def xpos(self) -> torch.Tensor:
+        """(num_envs, nbody, 3)."""
+        return self._get("xpos")
+
+    @property
+    def xquat(self) -> torch.Tensor:
+        """(num_envs, nbody, 4) wxyz."""
+        return self._get("xquat")
+
+    @property
+    def xmat(self) -> torch.Tensor:
+        """(num_envs, nbody, 3, 3)."""
+        return self._get("xmat").reshape(self.num_envs, -1, 3, 3)
+
+    @property
+    def cvel(self) -> torch.Tensor:
+        """(num_envs, nbody, 6)."""
+        return self._get("cvel")
+
+    @property
+    def subtree_com(self) -> torch.Tensor:
+        """(num_envs, nbody, 3)."""
+        return self._get("subtree_com")
+
+    @property
+    def sensordata(self) -> torch.Tensor:
+        """(num_envs, nsensordata)."""
+        return self._get("sensordata")
+
+    def _get(self, name: str) -> torch.Tensor:
+        # Copies, so a caller may keep a tensor across steps (the buffers are overwritten).
+        return self._tensors[name].to(self.device, torch.float32, copy=True)
+
+    def close(self) -> None:
+        """Stop the worker threads."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None

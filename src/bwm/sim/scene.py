@@ -1,0 +1,209 @@
+"""The simulated scene: the robot of `bwm.robots`, a floor, and K terrain box slots.
+
+Both backends compile this one spec, so gains, armature, solver options, contacts and sensors
+cannot differ between training and evaluation. Each box slot is its own mocap body holding one
+box geom: its pose lives in the per-environment data (`mocap_pos`/`mocap_quat`) and its size in
+per-environment model fields (`geom_size`, `geom_rbound`, `geom_aabb`). Geoms on the world body
+would not do: MuJoCo Warp computes static geom poses once and never again (notes/building-blocks
+3.2). A mocap body is welded to the world, so boxes never collide with the floor or each other.
+Unused slots are parked far below the floor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import mujoco
+import numpy as np
+
+from bwm.robots.base import Robot
+from bwm.robots.model import ROOT_GYRO_SENSOR, TORSO_ACC_SENSOR, build_spec
+
+SELF_CONTACT_SENSOR = "self_contact_count"
+ROOT_IMU_QUAT_SENSOR = "imu_quat"
+PARK_Z_M = -10.0
+"""Height of a parked (unused) box slot's centre, far below anything the robot can reach."""
+PARK_HALF_EXTENT_M = 0.05
+"""Half size of a parked box."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneCfg:
+    """Physics and scene options shared by both backends."""
+
+    timestep_s: float = 0.005
+    """Physics step (issue 5: dt 0.005 s, 200 Hz)."""
+    decimation: int = 4
+    """Physics steps per control step (50 Hz control, paper 3.1)."""
+    solver_iterations: int = 10
+    """Newton iterations (mjlab tracking task)."""
+    ls_iterations: int = 20
+    """Line-search iterations (mjlab tracking task)."""
+    num_box_slots: int = 16
+    """K terrain box slots per environment (issue 5)."""
+    nconmax: int = 96
+    """Contacts allocated per world on the warp backend (mjlab's 35 is too few on boxes)."""
+    njmax: int = 512
+    """Constraint rows per world on the warp backend (4 per pyramidal contact plus limits)."""
+    floor_friction: float = 1.0
+    """Floor and box sliding friction; robot geoms have priority so their friction is used."""
+
+    def __post_init__(self) -> None:
+        if self.timestep_s <= 0 or self.decimation < 1 or self.num_box_slots < 0:
+            raise ValueError(f"bad scene config: {self}")
+
+    @property
+    def control_dt_s(self) -> float:
+        """Control period in seconds."""
+        return self.timestep_s * self.decimation
+
+
+def build_scene_spec(robot: Robot, cfg: SceneCfg) -> mujoco.MjSpec:
+    """The robot spec plus floor, box slots, solver options and extra sensors."""
+    spec = build_spec(robot, visual_meshes=False)
+    spec.option.timestep = cfg.timestep_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    spec.option.iterations = cfg.solver_iterations
+    spec.option.ls_iterations = cfg.ls_iterations
+    # Robot geoms take precedence in contact parameters, so per-env friction and restitution
+    # randomization of the robot is what the contact uses (MuJoCo otherwise takes the max).
+    for geom in spec.geoms:
+        if geom.contype or geom.conaffinity:
+            geom.priority = 1
+    world = spec.worldbody
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0.0, 0.0, 0.05],
+        friction=[cfg.floor_friction, 0.005, 0.0001],
+    )
+    for k in range(cfg.num_box_slots):
+        body = world.add_body(name=f"box_slot_{k}", mocap=True, pos=[0.0, 0.0, PARK_Z_M])
+        body.add_geom(
+            name=f"box_{k}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[PARK_HALF_EXTENT_M] * 3,
+            friction=[cfg.floor_friction, 0.005, 0.0001],
+            rgba=[0.6, 0.5, 0.4, 1.0],
+        )
+    spec.add_sensor(
+        name=ROOT_IMU_QUAT_SENSOR,
+        type=mujoco.mjtSensor.mjSENS_FRAMEQUAT,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname=robot.root_imu_site,
+    )
+    # Count of robot-robot contacts ("found" field, no reduction, one slot) as mjlab's
+    # self-collision sensor: the subtree of the root against itself.
+    spec.add_sensor(
+        name=SELF_CONTACT_SENSOR,
+        type=mujoco.mjtSensor.mjSENS_CONTACT,
+        objtype=mujoco.mjtObj.mjOBJ_XBODY,
+        objname=robot.root_body,
+        reftype=mujoco.mjtObj.mjOBJ_XBODY,
+        refname=robot.root_body,
+        intprm=[1, 0, 1],
+    )
+    return spec
+
+
+def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(model, obj, name)
+    if i < 0:
+        raise KeyError(f"{name!r} is not in the scene model")
+    return i
+
+
+@dataclass(frozen=True)
+class SceneModel:
+    """The compiled scene and every index the backends and the environment need."""
+
+    robot: Robot
+    cfg: SceneCfg
+    model: mujoco.MjModel
+
+    @classmethod
+    def build(cls, robot: Robot, cfg: SceneCfg | None = None) -> SceneModel:
+        """Compile the scene of `robot`."""
+        cfg = cfg or SceneCfg()
+        return cls(robot, cfg, build_scene_spec(robot, cfg).compile())
+
+    def body_ids(self, names: tuple[str, ...]) -> np.ndarray:
+        """Body ids by name, shape (len(names),)."""
+        return np.array([_id(self.model, mujoco.mjtObj.mjOBJ_BODY, n) for n in names])
+
+    @cached_property
+    def joint_qpos_adr(self) -> np.ndarray:
+        """Qpos address per joint in control order, shape (num_joints,)."""
+        ids = [_id(self.model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.robot.joint_names]
+        return self.model.jnt_qposadr[ids].copy()
+
+    @cached_property
+    def joint_dof_adr(self) -> np.ndarray:
+        """Qvel address per joint in control order, shape (num_joints,)."""
+        ids = [_id(self.model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.robot.joint_names]
+        return self.model.jnt_dofadr[ids].copy()
+
+    @cached_property
+    def joint_range_rad(self) -> np.ndarray:
+        """Joint limits in control order, shape (num_joints, 2)."""
+        ids = [_id(self.model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.robot.joint_names]
+        return self.model.jnt_range[ids].copy()
+
+    @cached_property
+    def actuator_ids(self) -> np.ndarray:
+        """Actuator per joint in control order, shape (num_joints,)."""
+        names = self.robot.joint_names
+        return np.array([_id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in names])
+
+    @cached_property
+    def root_body_id(self) -> int:
+        """Body id of the floating base."""
+        return int(self.body_ids((self.robot.root_body,))[0])
+
+    @cached_property
+    def box_geom_ids(self) -> np.ndarray:
+        """Geom id of each box slot, shape (K,)."""
+        k = self.cfg.num_box_slots
+        return np.array([_id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"box_{i}") for i in range(k)])
+
+    @cached_property
+    def box_mocap_ids(self) -> np.ndarray:
+        """Mocap index of each box slot, shape (K,)."""
+        return self.model.body_mocapid[self.model.geom_bodyid[self.box_geom_ids]].copy()
+
+    @cached_property
+    def robot_geom_ids(self) -> np.ndarray:
+        """Colliding geoms of the robot (capsules and spheres), shape (G,)."""
+        m = self.model
+        colliding = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        on_robot = m.body_rootid[m.geom_bodyid] == self.root_body_id
+        return np.flatnonzero(colliding & on_robot)
+
+    def sensor_slice(self, name: str) -> slice:
+        """Where sensor `name` lives in `sensordata`."""
+        i = _id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+        adr, dim = int(self.model.sensor_adr[i]), int(self.model.sensor_dim[i])
+        return slice(adr, adr + dim)
+
+    @cached_property
+    def sensor_slices(self) -> dict[str, slice]:
+        """The sensors the environment reads, by role."""
+        return {
+            "gyro": self.sensor_slice(ROOT_GYRO_SENSOR),
+            "torso_acc": self.sensor_slice(TORSO_ACC_SENSOR),
+            "imu_quat": self.sensor_slice(ROOT_IMU_QUAT_SENSOR),
+            "self_contacts": self.sensor_slice(SELF_CONTACT_SENSOR),
+        }
+
+    def qpos(
+        self, root_pos: np.ndarray, root_quat: np.ndarray, joint_pos: np.ndarray
+    ) -> np.ndarray:
+        """Qpos rows from root pose and joints, shapes (B, 3), (B, 4) wxyz, (B, J) -> (B, nq)."""
+        qpos = np.tile(self.model.qpos0, (len(root_pos), 1))
+        qpos[:, 0:3] = root_pos
+        qpos[:, 3:7] = root_quat
+        qpos[:, self.joint_qpos_adr] = joint_pos
+        return qpos
