@@ -31,6 +31,11 @@ register_command("motion info", "bwm.cli.motion", "info", "Summarise and validat
 register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
 register_command("train", "bwm.cli.train", "train", "Train a policy with sequence-level PPO.")
 register_command("export", "bwm.cli.export", "export", "Export the deployed step to ONNX.")
+register_command("eval", "bwm.cli.eval", "eval_cmd", "Score checkpoints on the four splits.")
+register_command(
+    "eval build-splits", "bwm.cli.eval", "build_splits_cmd", "Write the split manifests."
+)
+register_command("sweep", "bwm.cli.eval", "sweep_cmd", "Sweep the safety radius (Figure 6).")
 register_command("motion import", "bwm.cli.motion", "import_", "Import motion files into a corpus.")
 
 

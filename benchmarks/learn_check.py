@@ -1,0 +1,98 @@
+"""Does training learn? BWM and MLP baseline on one short real clip, CPU backend, 2 threads.
+
+Prints the curve (mean reward per step and mean finished-episode length), the first and last
+tenth's means and their ratio, for each policy. Usage:
+
+    .venv/bin/python benchmarks/learn_check.py [--minutes 10] [--policies bwm,mlp]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import torch
+
+from bwm.motion.corpus import Corpus
+from bwm.motion.samples import fetch_samples
+from bwm.train.config import TrainCfg
+from bwm.train.run import build_runner
+
+
+def one_clip_corpus(name: str) -> Corpus:
+    samples = fetch_samples()
+    clip = samples.clip(name)
+    abs_clip = dataclasses.replace(clip, motion=str(samples.path(clip.motion)))
+    return Corpus(root=samples.root, robot=samples.robot, clips=(abs_clip,))
+
+
+def tenth_means(values: list[float]) -> tuple[float, float]:
+    k = max(1, len(values) // 10)
+    return sum(values[:k]) / k, sum(values[-k:]) / k
+
+
+def run(policy: str, minutes: float, args) -> dict:
+    cfg = TrainCfg(
+        policy=policy,
+        num_envs=args.num_envs,
+        iterations=10**6,
+        seed=args.seed,
+        out_dir=Path(args.out) / policy,
+        save_interval=10**6,
+        progress=False,
+    )
+    torch.set_num_threads(2)
+    runner = build_runner(cfg, corpus=one_clip_corpus(args.clip))
+    deadline = time.monotonic() + 60 * minutes
+    rewards, lengths = [], []
+    while time.monotonic() < deadline and runner.iteration < args.max_iterations:
+        stats = runner.iterate()
+        rewards.append(stats["reward/total"])
+        lengths.append(stats.get("episode/length", float("nan")))
+        if runner.iteration % args.print_every == 0:
+            print(
+                f"{policy} it {runner.iteration:4d}  reward {rewards[-1]:.4f}  "
+                f"episode length {lengths[-1]:6.1f}  {stats['perf/iteration_s']:.1f} s/it",
+                flush=True,
+            )
+    runner.save(cfg.out_dir / "final.pt")
+    r0, r1 = tenth_means(rewards)
+    valid = [x for x in lengths if x == x]
+    l0, l1 = tenth_means(valid) if valid else (float("nan"), float("nan"))
+    return {
+        "policy": policy,
+        "iterations": runner.iteration,
+        "reward_first": r0,
+        "reward_last": r1,
+        "reward_ratio": r1 / max(r0, 1e-9),
+        "length_first": l0,
+        "length_last": l1,
+        "length_ratio": l1 / max(l0, 1e-9),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--policies", default="bwm,mlp")
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--max-iterations", type=int, default=10**6)
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--clip", default="walk_forward_loop_002__A022")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--print-every", type=int, default=5)
+    p.add_argument("--out", default="runs/learn_check")
+    args = p.parse_args()
+    results = [run(name, args.minutes, args) for name in args.policies.split(",")]
+    print("\npolicy  iterations  reward first->last (ratio)  episode length first->last (ratio)")
+    for r in results:
+        print(
+            f"{r['policy']:6}  {r['iterations']:10d}  {r['reward_first']:.4f} -> "
+            f"{r['reward_last']:.4f} ({r['reward_ratio']:.2f}x)  {r['length_first']:.1f} -> "
+            f"{r['length_last']:.1f} ({r['length_ratio']:.2f}x)"
+        )
+
+
+if __name__ == "__main__":
+    main()

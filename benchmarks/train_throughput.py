@@ -1,0 +1,113 @@
+"""Where a CPU training iteration goes: environment, rollout, update, whole loop.
+
+Prints env-only stepping, the rollout with the policy step, the update's seconds and achieved
+GFLOP/s next to this machine's dense matmul GFLOP/s (measured here, same threads), the whole
+loop's env-steps/s, peak memory, and the stored KV prefix per environment. Usage:
+
+    .venv/bin/python benchmarks/train_throughput.py [--num-envs 64] [--iterations 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from bwm.train.config import TrainCfg
+from bwm.train.rollout import collect
+from bwm.train.run import build_runner
+
+
+def matmul_gflops(n: int = 1024, repeats: int = 20) -> float:
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    a @ b
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        a @ b
+        times.append(time.perf_counter() - t)
+    return 2 * n**3 / statistics.median(times) / 1e9
+
+
+def update_flops(runner, seg) -> float:
+    """FLOPs of one full update (all epochs and minibatches), counted on one minibatch."""
+    ppo = runner.cfg.ppo
+    ids = torch.arange(seg.data["reward"].shape[0] // ppo.num_minibatches)
+    data, prefix = seg.select(ids)
+    with FlopCounterMode(display=False) as counter:
+        ev = runner.policy.evaluate(data, prefix)
+        (ev.log_prob.mean() + ev.value.mean() + runner.policy.aux_loss(ev.aux)).backward()
+    runner.policy.zero_grad(set_to_none=True)
+    return counter.get_total_flops() * ppo.num_minibatches * ppo.num_epochs
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--policy", default="bwm")
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--threads", type=int, default=2)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    cfg = TrainCfg(
+        policy=args.policy,
+        num_envs=args.num_envs,
+        iterations=10**6,
+        out_dir=Path("runs/throughput"),
+        save_interval=10**6,
+        progress=False,
+        num_threads=args.threads,
+    )
+    runner = build_runner(cfg)
+    steps = cfg.ppo.num_steps_per_env * cfg.num_envs
+    peak = matmul_gflops()
+
+    env_t, roll_t, upd_t, loop_t = [], [], [], []
+    action = torch.zeros(cfg.num_envs, cfg.model.action_dim)
+    for _ in range(args.iterations):
+        t = time.perf_counter()
+        for _ in range(cfg.ppo.num_steps_per_env):
+            runner.obs = runner.env.step(action)[0]
+        env_t.append(time.perf_counter() - t)
+        runner.obs = runner.env.reset()
+        t = time.perf_counter()
+        seg, runner.obs = collect(
+            runner.env, runner.policy, runner.obs, cfg.ppo.num_steps_per_env, runner.generator
+        )
+        roll_t.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        runner.update(seg)
+        upd_t.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        runner.iterate()
+        loop_t.append(time.perf_counter() - t)
+    flops = update_flops(runner, seg)
+    env_sps, roll_sps = steps / statistics.median(env_t), steps / statistics.median(roll_t)
+    upd = statistics.median(upd_t)
+    print(
+        f"policy {args.policy}, {cfg.num_envs} envs, {cfg.ppo.num_steps_per_env} steps, "
+        f"{args.threads} threads, medians of {args.iterations}"
+    )
+    print(f"env only:            {env_sps:8.0f} env-steps/s")
+    print(f"rollout with policy: {roll_sps:8.0f} env-steps/s  ({roll_sps / env_sps:.0%} of env)")
+    print(
+        f"update:              {upd:8.2f} s/iteration, {flops / upd / 1e9:.1f} GFLOP/s "
+        f"({flops / upd / 1e9 / peak:.0%} of the {peak:.1f} GFLOP/s matmul peak)"
+    )
+    print(f"whole loop:          {steps / statistics.median(loop_t):8.0f} env-steps/s")
+    print(f"peak memory:         {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB")
+    if seg.prefix is not None:
+        per_env = seg.prefix.nbytes() / cfg.num_envs
+        print(
+            f"KV prefix per env:   {per_env / 1e3:.0f} kB (x 4096 envs = "
+            f"{4096 * per_env / 1e9:.2f} GB)"
+        )
+
+
+if __name__ == "__main__":
+    main()
