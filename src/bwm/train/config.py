@@ -93,7 +93,11 @@ class TrainCfg:
     save_interval: int = 50
     """Iterations between checkpoints (the last one is always saved)."""
     num_threads: int = 2
-    """Torch and simulator threads on the CPU."""
+    """Torch threads of the update (and simulator threads) on the CPU."""
+    rollout_torch_threads: int = 1
+    """Torch threads while collecting: the policy step is small, and a second torch thread
+    competes with the simulator's pool (measured: the environment at 44% of bare stepping with
+    2 torch threads, 61% with 1)."""
     progress: bool = True
     """Show a progress bar."""
     ppo: PPOCfg = field(default_factory=PPOCfg)

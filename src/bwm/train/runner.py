@@ -123,6 +123,9 @@ class Runner:
     def iterate(self) -> dict[str, float]:
         """Collect one segment and update; return the logged scalars."""
         t0 = time.perf_counter()
+        cpu = self.device.type == "cpu"
+        if cpu:
+            torch.set_num_threads(self.cfg.rollout_torch_threads)
         seg, self.obs = collect(
             self.env, self.policy, self.obs, self.cfg.ppo.num_steps_per_env, self.generator
         )
@@ -132,6 +135,8 @@ class Runner:
             self.last_good,
         )
         t1 = time.perf_counter()
+        if cpu:
+            torch.set_num_threads(self.cfg.num_threads)
         stats = self.update(seg)
         t2 = time.perf_counter()
         _check_finite(
