@@ -19,7 +19,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from bwm.train.config import TrainCfg
-from bwm.train.rollout import collect
+from bwm.train.rollout import as_obs_dict, collect
 from bwm.train.run import build_runner
 
 
@@ -72,9 +72,9 @@ def main() -> None:
     for _ in range(args.iterations):
         t = time.perf_counter()
         for _ in range(cfg.ppo.num_steps_per_env):
-            runner.obs = runner.env.step(action)[0]
+            runner.env.step(action)
         env_t.append(time.perf_counter() - t)
-        runner.obs = runner.env.reset()
+        runner.obs = as_obs_dict(runner.env.reset())
         t = time.perf_counter()
         seg, runner.obs = collect(
             runner.env, runner.policy, runner.obs, cfg.ppo.num_steps_per_env, runner.generator

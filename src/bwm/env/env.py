@@ -404,5 +404,5 @@ class TrackingEnv:
             clean, robot, ref_now, self.proprio_hist, self.action_hist, robot_b
         )
         return Observation(
-            window, state, self.prev_action.clone(), critic, self.episode_start.clone()
+            window, state, self.prev_action.clone(), critic, self.episode_start.clone(), clean
         )

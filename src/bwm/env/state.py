@@ -100,3 +100,6 @@ class Observation:
     """Privileged critic input, (N, P)."""
     episode_start: torch.Tensor
     """True at the first step of an episode, (N,) bool."""
+    window_clean: torch.Tensor
+    """The same window without noise and with block (iv) visible: the target of the
+    decoder's reconstruction L_recon (paper 3.2), (N, 440). Training only."""
