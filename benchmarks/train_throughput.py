@@ -19,7 +19,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from bwm.train.config import TrainCfg
-from bwm.train.rollout import as_obs_dict, collect
+from bwm.train.rollout import as_obs_dict
 from bwm.train.run import build_runner
 
 
@@ -70,15 +70,14 @@ def main() -> None:
     env_t, roll_t, upd_t, loop_t = [], [], [], []
     action = torch.zeros(cfg.num_envs, cfg.model.action_dim)
     for _ in range(args.iterations):
+        torch.set_num_threads(cfg.rollout_torch_threads)
         t = time.perf_counter()
         for _ in range(cfg.ppo.num_steps_per_env):
             runner.env.step(action)
         env_t.append(time.perf_counter() - t)
         runner.obs = as_obs_dict(runner.env.reset())
         t = time.perf_counter()
-        seg, runner.obs = collect(
-            runner.env, runner.policy, runner.obs, cfg.ppo.num_steps_per_env, runner.generator
-        )
+        seg = runner.collect()
         roll_t.append(time.perf_counter() - t)
         t = time.perf_counter()
         runner.update(seg)

@@ -120,12 +120,13 @@ class Runner:
         stats.update({f"loss/{k}": v for k, v in ev.aux.items()})
         return stats
 
-    def iterate(self) -> dict[str, float]:
-        """Collect one segment and update; return the logged scalars."""
-        t0 = time.perf_counter()
-        cpu = self.device.type == "cpu"
-        if cpu:
-            torch.set_num_threads(self.cfg.rollout_torch_threads)
+    def _threads(self, n: int) -> None:
+        if self.device.type == "cpu":
+            torch.set_num_threads(n)
+
+    def collect(self) -> Segment:
+        """One rollout segment from the current observation (one torch thread on the CPU)."""
+        self._threads(self.cfg.rollout_torch_threads)
         seg, self.obs = collect(
             self.env, self.policy, self.obs, self.cfg.ppo.num_steps_per_env, self.generator
         )
@@ -134,9 +135,14 @@ class Runner:
             f"rollout of iteration {self.iteration}",
             self.last_good,
         )
+        self._threads(self.cfg.num_threads)
+        return seg
+
+    def iterate(self) -> dict[str, float]:
+        """Collect one segment and update; return the logged scalars."""
+        t0 = time.perf_counter()
+        seg = self.collect()
         t1 = time.perf_counter()
-        if cpu:
-            torch.set_num_threads(self.cfg.num_threads)
         stats = self.update(seg)
         t2 = time.perf_counter()
         _check_finite(
