@@ -90,9 +90,10 @@ def test_onnx_matches_the_controller_over_200_steps_with_resets(exported):
 
 
 def test_a_trained_checkpoint_loads_without_the_critic(tmp_path):
+    from tests.train.test_runner import _cfg, _runner
+
     from bwm.deploy.checkpoint import load_bwm
     from bwm.errors import BwmInputError
-    from tests.train.test_runner import _cfg, _runner
 
     runner = _runner(_cfg(tmp_path, "bwm", iterations=1, save_interval=1))
     runner.learn()

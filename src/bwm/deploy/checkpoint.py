@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from bwm.checkpoint import load_checkpoint
 from bwm.errors import BwmInputError
 from bwm.model import BehaviorWorldModel
-from bwm.train.checkpoint import load_checkpoint
 
 
 def load_bwm(path: str | Path, device: str = "cpu") -> BehaviorWorldModel:

@@ -16,7 +16,7 @@ from torch import Tensor
 
 from bwm.controller import Controller
 from bwm.filter import FilterCfg
-from bwm.train.checkpoint import load_checkpoint
+from bwm.checkpoint import load_checkpoint
 from bwm.train.factory import build_policy
 
 

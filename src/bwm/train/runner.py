@@ -16,7 +16,7 @@ import torch
 from torch import Tensor
 
 from bwm.train import distributed as dist
-from bwm.train.checkpoint import code_version, load_checkpoint, save_checkpoint
+from bwm.checkpoint import code_version, load_checkpoint, save_checkpoint
 from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss

@@ -16,7 +16,7 @@ from bwm.errors import BwmInputError
 def code_version() -> str:
     """Bwm's version plus the git commit when run from a checkout."""
     try:
-        root = Path(__file__).resolve().parents[3]
+        root = Path(__file__).resolve().parents[2]
         sha = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
             capture_output=True,
