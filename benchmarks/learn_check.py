@@ -13,8 +13,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-import torch
-
+from bwm.model.config import MODEL_PRESETS
 from bwm.motion.corpus import Corpus
 from bwm.motion.samples import fetch_samples
 from bwm.train.config import TrainCfg
@@ -43,7 +42,6 @@ def run(policy: str, minutes: float, args) -> dict:
         save_interval=10**6,
         progress=False,
     )
-    torch.set_num_threads(2)
     runner = build_runner(cfg, corpus=one_clip_corpus(args.clip))
     deadline = time.monotonic() + 60 * minutes
     rewards, lengths = [], []
@@ -81,6 +79,7 @@ def main() -> None:
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--clip", default="walk_forward_loop_002__A022")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--model", default="cpu-small", choices=sorted(MODEL_PRESETS))
     p.add_argument("--print-every", type=int, default=5)
     p.add_argument("--out", default="runs/learn_check")
     args = p.parse_args()

@@ -112,3 +112,23 @@ _POSITIVE_FIELDS = (
 def bwm_paper() -> ModelCfg:
     """The configuration of the paper (GigaBrain-WBC-0.5, 3.2). Returns a fresh object."""
     return ModelCfg()
+
+
+def bwm_cpu_small() -> ModelCfg:
+    """A narrower, shallower network with the paper's interfaces, for CPU smoke runs.
+
+    Same inputs, latent, mixture, window and heads; 3 layers of width 128 instead of 6 of 256
+    (about an eighth of the update's FLOPs), so a CPU learning check fits in minutes.
+    """
+    return ModelCfg(
+        d_model=128,
+        num_layers=3,
+        ffn_dim=512,
+        encoder_hidden=(256, 128),
+        decoder_hidden=(128, 256),
+        critic_hidden=(256, 128),
+    )
+
+
+MODEL_PRESETS = {"paper": bwm_paper, "cpu-small": bwm_cpu_small}
+"""Named network presets (`bwm train --model-preset`)."""
