@@ -1,0 +1,139 @@
+"""`bwm annotate`: recover the boxes each clip was performed on (paper 3.3)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from bwm.errors import BwmInputError
+from bwm.motion.corpus import Corpus, load_corpus
+from bwm.terrain.annotate import AnnotateCfg
+from bwm.terrain.corpus_run import ClipJob, run_jobs, summary, update_manifest
+
+
+def _jobs(inputs: list[Path], out: Path, plot: bool) -> tuple[list[ClipJob], list]:
+    jobs, corpora = [], []
+    for path in inputs:
+        if path.suffix == ".json":
+            corpus = load_corpus(path)
+            corpora.append((corpus, path))
+            for c in corpus.clips:
+                jobs.append(_job(c.name, corpus.path(c.motion), out, plot))
+        elif path.is_file():
+            jobs.append(_job(path.stem, path, out, plot))
+        else:
+            raise BwmInputError(path, "no such motion file or manifest", "check the path")
+    return jobs, corpora
+
+
+def _job(name: str, motion: Path, out: Path, plot: bool) -> ClipJob:
+    return ClipJob(
+        name,
+        str(motion),
+        str(out / f"{name}.terrain.json"),
+        str(out / f"{name}.png") if plot else None,
+    )
+
+
+def annotate(
+    inputs: list[Path],
+    /,
+    out: Path,
+    contact_links: tuple[str, ...] = (),
+    workers: int = 1,
+    backend: Literal["local", "ray"] = "local",
+    plot: bool = False,
+    robot: str = "g1",
+) -> int:
+    """Annotate motion files or whole corpora with terrain boxes.
+
+    Args:
+        inputs: Motion files (.npz, .csv, .pkl) or corpus manifests (manifest.json).
+        out: Folder for the terrain JSON files (and pictures).
+        contact_links: Links to sample (default: the robot's two ankle links).
+        workers: Parallel workers.
+        backend: A local process pool, or the same per-clip function on a Ray cluster
+            (`RAY_ADDRESS`; local Ray when unset; needs the `ray` extra).
+        plot: Also write one PNG per clip.
+        robot: Robot the motions are retargeted to.
+    """
+    if not inputs:
+        raise BwmInputError("bwm annotate", "no input given", "name motion files or a manifest")
+    jobs, corpora = _jobs(inputs, out, plot)
+    outcomes = run_jobs(
+        jobs,
+        AnnotateCfg(contact_links=tuple(contact_links)),
+        robot=robot,
+        workers=workers,
+        backend=backend,
+    )
+    for corpus, manifest in corpora:
+        names = {c.name for c in corpus.clips}
+        update_manifest(corpus, [o for o in outcomes if o.name in names], manifest)
+    print(summary(outcomes))
+    return 1 if any(o.status == "failed" for o in outcomes) else 0
+
+
+def annotate_samples(corpus: Corpus, out_dir: Path) -> str:
+    """Annotate the sample clips with pictures (for `bwm demo`); returns a printable summary.
+
+    Writes terrain JSON and PNGs under `out_dir`; the samples' manifest is not changed. Clips
+    whose corpus terrain is a mesh are also annotated with every contact link and their boxes
+    measured against the mesh per link, which shows model mismatches: the crawl clip was
+    retargeted on a G1 with shorter hands than this model's capsules, so its hands sink into
+    the ramp and the boxes under them sit low.
+    """
+    jobs = [_job(c.name, corpus.path(c.motion), Path(out_dir), True) for c in corpus.clips]
+    outcomes = run_jobs(jobs, AnnotateCfg(), progress=False)
+    lines = [summary(outcomes)]
+    for entry in corpus.clips:
+        if entry.terrain and entry.terrain.endswith(".obj"):
+            lines.append(mesh_check(corpus, entry))
+    return "\n".join(lines)
+
+
+def mesh_check(corpus: Corpus, entry) -> str:
+    """Per-link height and angle of a clip's boxes against its mesh, for ankles and all links."""
+    from bwm.motion.io import read_motion
+    from bwm.report import markdown_table
+    from bwm.robots import get_robot
+    from bwm.robots.model import RobotModel
+    from bwm.terrain.annotate import annotate as run
+    from bwm.terrain.mesh import box_vs_mesh, read_obj
+
+    rm = RobotModel.build(get_robot(corpus.robot))
+    motion = read_motion(corpus.path(entry.motion), rm.robot.joint_names)
+    mesh = read_obj(corpus.path(entry.terrain))
+    rows = []
+    for name, links in (
+        ("ankles", rm.robot.contact_links_default),
+        ("all links", rm.robot.contact_links_all),
+    ):
+        result = run(rm, motion, AnnotateCfg(contact_links=links))
+        per_link: dict[str, list[tuple[float, float]]] = {}
+        for box, box_links in zip(result.terrain.boxes, result.box_links, strict=True):
+            for link in box_links:
+                per_link.setdefault(link, []).append(box_vs_mesh(box, mesh))
+        for link, errs in sorted(per_link.items()):
+            dz, ang = np.array(errs).T
+            rows.append(
+                [
+                    name,
+                    link,
+                    len(errs),
+                    f"{100 * np.median(dz):+.1f}",
+                    f"{100 * dz.min():+.1f}",
+                    f"{np.median(ang):.1f}",
+                ]
+            )
+    table = markdown_table(
+        ["links", "link", "boxes", "median top - mesh (cm)", "lowest (cm)", "median angle (deg)"],
+        rows,
+    )
+    return (
+        f"\n{entry.name} against {entry.terrain}:\n{table}\n"
+        "Boxes made by the hands sit low: this clip was retargeted on a G1 whose hands are "
+        "shorter than this model's capsules, so on this model its hands sink into the ramp."
+    )

@@ -1,0 +1,97 @@
+"""Stage 8 (paper 3.3): penetration-safe lateral expansion of each box by binary search.
+
+Primitives and frames that stay clear of the largest box the search may reach can never touch
+a smaller one, so they are dropped once; each side then grows by bisection on what is left. A
+fitted box that already cuts the robot is first shrunk about its centre, or dropped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bwm.terrain import Box
+from bwm.terrain.annotate.geometry import point_segment_distance, segment_box_distance
+
+
+def _safe(a, b, r, center, rot, half, tol) -> bool:
+    return bool(len(r) == 0 or (segment_box_distance(a, b, center, rot, half) - r >= -tol).all())
+
+
+def _bisect(ok, lo: float, hi: float, iters: int) -> float:
+    """Largest value in [lo, hi] with ok(value), assuming ok(lo) and monotonicity."""
+    if ok(hi):
+        return hi
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def expand_box(
+    box: Box,
+    a: np.ndarray,
+    b: np.ndarray,
+    radius: np.ndarray,
+    *,
+    max_m: float,
+    iters: int,
+    tolerance_m: float,
+    max_drop_m: float = 0.0,
+) -> Box | None:
+    """Grow the box's four lateral sides as far as the robot allows (None if it cannot fit).
+
+    Args:
+        box: The fitted box.
+        a: Primitive axis starts, shape (T, G, 3).
+        b: Primitive axis ends, shape (T, G, 3).
+        radius: Primitive radii, shape (G,).
+        max_m: Largest growth per side.
+        iters: Bisection steps per side.
+        tolerance_m: Penetration shallower than this counts as touching.
+        max_drop_m: How far a fitted box that cuts the robot may first be sunk along its
+            normal before it is shrunk instead.
+    """
+    rot, center, half = box.rotation, box.center.copy(), box.half_extents.copy()
+    big = half + np.array([max_m, max_m, 0.0])
+    # The search may also sink the box, so the pruning box reaches that deep too.
+    big[2] += max_drop_m / 2
+    # A primitive whose segment stays farther than radius + circumradius from the centre can
+    # never touch the box; the exact test runs only on what is left.
+    near = point_segment_distance(center, a, b) < radius + np.linalg.norm(big) + tolerance_m
+    rr = np.broadcast_to(radius, near.shape)[near]
+    big_center = center - 0.5 * max_drop_m * rot[:, 2]
+    clear = segment_box_distance(a[near], b[near], big_center, rot, big) - rr
+    hit = clear < -tolerance_m
+    aa, bb, rr = a[near][hit], b[near][hit], rr[hit]
+
+    def safe(c: np.ndarray, h: np.ndarray) -> bool:
+        return _safe(aa, bb, rr, c, rot, h, tolerance_m)
+
+    normal = rot[:, 2]
+    if not safe(center, half) and safe(center - max_drop_m * normal, half):
+        # Sink the box just enough: a contact point's mean position can sit a few
+        # millimetres above where a rolling capsule dips at other frames.
+        drop = max_drop_m - _bisect(
+            lambda d: safe(center - (max_drop_m - d) * normal, half), 0.0, max_drop_m, iters
+        )
+        center = center - drop * normal
+    if not safe(center, half):
+        scale = _bisect(lambda s: safe(center, half * [s, s, 1]), 0.0, 1.0, iters)
+        if scale < 0.1:
+            return None
+        half = half * [scale, scale, 1]
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            center, half = _grow_side(safe, center, half, rot[:, axis] * sign, axis, max_m, iters)
+    return Box(center, box.quat, half)
+
+
+def _grow_side(safe, center, half, step, axis, max_m, iters):
+    """Move one side of the box out along `step` as far as `safe` allows."""
+
+    def grown(e: float) -> tuple[np.ndarray, np.ndarray]:
+        h = half.copy()
+        h[axis] += e / 2
+        return center + step * e / 2, h
+
+    return grown(_bisect(lambda e: safe(*grown(e)), 0.0, max_m, iters))

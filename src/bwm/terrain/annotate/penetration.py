@@ -1,0 +1,66 @@
+"""Stage 5 (paper 3.3): the whole-body penetration filter.
+
+A support under a candidate point is the column from just below the point to
+`penetration_offset_m` into the support (along the sample's outward normal). The point is kept
+only if no collision primitive of the robot cuts that column at any frame: exact
+segment-to-segment distances, evaluated only for (frame, primitive, point) triples that a k-d
+tree over the primitive centres says can be close.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from bwm.terrain.annotate.geometry import segment_segment_distance
+
+FRAME_CHUNK = 256
+"""Frames per batch, to bound the memory of the candidate triples."""
+
+
+def penetration_keep(
+    points: np.ndarray,
+    support_normals: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    radius: np.ndarray,
+    offset_m: float,
+    start_m: float,
+    tolerance_m: float,
+) -> np.ndarray:
+    """Which candidate points a support can be placed under without cutting the robot.
+
+    Args:
+        points: Candidate points, shape (P, 3).
+        support_normals: Their support normals, shape (P, 3).
+        a: Primitive axis starts per frame, shape (T, G, 3).
+        b: Primitive axis ends per frame, shape (T, G, 3).
+        radius: Primitive radii, shape (G,).
+        offset_m: Depth of the support column below the point.
+        start_m: The column starts this far below the point.
+        tolerance_m: Penetration shallower than this is contact, not intersection.
+
+    Returns:
+        Boolean keep mask, shape (P,).
+    """
+    keep = np.ones(len(points), bool)
+    if len(points) == 0:
+        return keep
+    c0 = points - start_m * support_normals
+    c1 = points - offset_m * support_normals
+    mid = 0.5 * (c0 + c1)
+    g = len(radius)
+    reach = 0.5 * np.linalg.norm(b[0] - a[0], axis=-1) + radius + 0.5 * (offset_m - start_m)
+    for t0 in range(0, a.shape[0], FRAME_CHUNK):
+        aa, bb = a[t0 : t0 + FRAME_CHUNK].reshape(-1, 3), b[t0 : t0 + FRAME_CHUNK].reshape(-1, 3)
+        reach_tg = np.tile(reach, len(aa) // g)
+        # All (point, primitive-frame) pairs within the largest reach in one C call, then
+        # the exact reach per primitive and the exact segment distance.
+        pairs = cKDTree(mid).sparse_distance_matrix(
+            cKDTree(0.5 * (aa + bb)), reach.max() + 1e-6, output_type="ndarray"
+        )
+        close = pairs["v"] <= reach_tg[pairs["j"]] + 1e-6
+        idx, tg = pairs["i"][close].astype(int), pairs["j"][close].astype(int)
+        d = segment_segment_distance(c0[idx], c1[idx], aa[tg], bb[tg]) - radius[tg % g]
+        keep[idx[d < -tolerance_m]] = False
+    return keep

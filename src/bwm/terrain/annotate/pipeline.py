@@ -1,0 +1,151 @@
+"""`annotate`: motion in, boxes out, through the eight stages of paper 3.3."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bwm.motion.kinematics import forward_kinematics
+from bwm.motion.motion import Motion
+from bwm.robots.model import RobotModel
+from bwm.terrain import Terrain
+from bwm.terrain.annotate.candidates import candidate_mask, voxel_dedup
+from bwm.terrain.annotate.clustering import cluster_points
+from bwm.terrain.annotate.config import AnnotateCfg
+from bwm.terrain.annotate.contacts import detect_contacts
+from bwm.terrain.annotate.expansion import expand_box
+from bwm.terrain.annotate.fitting import fit_cluster
+from bwm.terrain.annotate.geometry import geom_segments
+from bwm.terrain.annotate.labels import terrain_label
+from bwm.terrain.annotate.penetration import penetration_keep
+from bwm.terrain.annotate.replay import replay
+from bwm.terrain.annotate.sampling import sample_links
+
+
+@dataclass(frozen=True)
+class AnnotateResult:
+    """The terrain of one clip plus what a person needs to audit it."""
+
+    terrain: Terrain
+    label: str
+    points: np.ndarray
+    """Candidate points after deduplication, shape (P, 3)."""
+    kept: np.ndarray
+    """Which of them passed the penetration filter, shape (P,)."""
+    point_links: np.ndarray
+    """Link name of each candidate point, shape (P,)."""
+    box_links: list[set[str]]
+    """Links whose points made each box."""
+    timings_s: dict[str, float] = field(default_factory=dict)
+    """Seconds per stage."""
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t, self.times = time.perf_counter(), {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.times[name] = self.times.get(name, 0.0) + now - self.t
+        self.t = now
+
+
+def _candidates(rm, motion, cfg, links, clock):
+    samples = sample_links(rm, links, cfg.sample_spacing_m)
+    kin = forward_kinematics(rm, motion)
+    segments = geom_segments(rm, kin.geom_xpos, kin.geom_xmat)
+    tracks = replay(samples, kin, segments, motion.fps, cfg.savgol_window_s, cfg.savgol_order)
+    clock.lap("replay")
+    exempt = np.isin(np.array(links)[samples.link], cfg.vertical_band_exempt)
+    reachable = exempt | (tracks.height < cfg.vertical_band_m)
+    con = detect_contacts(
+        tracks.pos, tracks.vel, tracks.acc, tracks.normal, cfg, tracks.hull_depth, reachable
+    )
+    clock.lap("contacts")
+    link = samples.link[con.sample]
+    is_foot = np.isin(np.array(links)[link], rm.robot.foot_bodies)
+    foot_z = np.cos(np.radians(cfg.foot_max_support_tilt_deg))
+    min_z = np.where(is_foot, foot_z, cfg.min_support_normal_z)
+    ok = np.flatnonzero(candidate_mask(con.point, con.support_normal, min_z, cfg.floor_height_m))
+    ok = ok[voxel_dedup(con.point[ok], cfg.voxel_m)]
+    return segments, con.point[ok], con.support_normal[ok], np.array(links)[link[ok]]
+
+
+def annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg | None = None) -> AnnotateResult:
+    """Recover the boxes a clip was performed on.
+
+    Args:
+        rm: The robot the clip is retargeted to.
+        motion: The clip.
+        cfg: Pipeline parameters (paper 3.3 defaults).
+
+    Returns:
+        The terrain (boxes in the world frame), its label and the intermediate points.
+    """
+    from threadpoolctl import threadpool_limits
+
+    # The stages' matrix products are thin (k = 3); BLAS threads only add contention, and a
+    # corpus run already puts one clip on each core.
+    with threadpool_limits(limits=1):
+        return _annotate(rm, motion, cfg or AnnotateCfg())
+
+
+def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResult:
+    links = cfg.contact_links or rm.robot.contact_links_default
+    clock = _Clock()
+    (a, b, r), points, normals, plinks = _candidates(rm, motion, cfg, links, clock)
+    kept = penetration_keep(
+        points,
+        normals,
+        a,
+        b,
+        r,
+        cfg.penetration_offset_m,
+        cfg.penetration_start_m,
+        cfg.penetration_tolerance_m,
+    )
+    clock.lap("penetration")
+    p, n, pl = points[kept], normals[kept], plinks[kept]
+    labels = cluster_points(
+        p,
+        n,
+        radius_m=cfg.cluster_radius_m,
+        angle_deg=cfg.cluster_angle_deg,
+        offset_m=cfg.cluster_offset_m,
+        min_samples=cfg.cluster_min_samples,
+    )
+    clock.lap("clustering")
+    boxes, box_links = _boxes(rm, cfg, p, n, pl, labels, (a, b, r))
+    clock.lap("fit_expand")
+    terrain = Terrain(tuple(boxes), tuple(links), motion.source or motion.name, _params(cfg))
+    label = terrain_label(boxes, box_links, rm.robot.foot_bodies, cfg.seat_links)
+    return AnnotateResult(terrain, label, points, kept, plinks, box_links, clock.times)
+
+
+def _boxes(rm, cfg, p, n, pl, labels, segments) -> tuple[list, list[set[str]]]:
+    """Fit, split and expand the boxes of every cluster; each with the links that made it."""
+    boxes, box_links = [], []
+    for k in range(labels.max(initial=-1) + 1):
+        members = np.flatnonzero(labels == k)
+        feet = np.isin(pl[members], rm.robot.foot_bodies)
+        for box, idx in fit_cluster(p[members], n[members], cfg, feet=feet):
+            grown = expand_box(
+                box,
+                *segments,
+                max_m=cfg.expand_max_m,
+                iters=cfg.expand_iters,
+                tolerance_m=cfg.penetration_tolerance_m,
+                max_drop_m=cfg.max_drop_m,
+            )
+            if grown is not None:
+                boxes.append(grown)
+                box_links.append(set(pl[members[idx]].tolist()))
+    return boxes, box_links
+
+
+def _params(cfg: AnnotateCfg) -> dict:
+    from dataclasses import asdict
+
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}

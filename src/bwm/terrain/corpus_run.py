@@ -1,0 +1,216 @@
+"""Annotate many clips: one pure per-clip function, a local process pool or Ray around it.
+
+`annotate_clip` writes the terrain JSON (and its MJCF twin, and a picture on request). It is
+idempotent: its output is skipped when it is newer than the motion and was made with the
+same parameters. A clip that fails is reported in the summary and the rest go
+on. The corpus manifest, when given, gets each clip's terrain file and label.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, replace
+from functools import cache
+from multiprocessing import get_context
+from pathlib import Path
+
+from bwm.errors import BwmInputError
+from bwm.motion.corpus import Corpus, save_corpus
+from bwm.motion.io import read_motion
+from bwm.report import markdown_table
+from bwm.robots import get_robot
+from bwm.robots.model import RobotModel
+from bwm.terrain import load_terrain, save_terrain
+from bwm.terrain.annotate import AnnotateCfg, annotate
+
+
+@dataclass(frozen=True)
+class ClipJob:
+    """One clip to annotate."""
+
+    name: str
+    motion_path: str
+    out_path: str
+    plot_path: str | None = None
+
+
+@dataclass(frozen=True)
+class ClipOutcome:
+    """What happened to one clip."""
+
+    name: str
+    status: str
+    """"done", "skipped" (up to date) or "failed"."""
+    label: str | None = None
+    boxes: int = 0
+    frames: int = 0
+    seconds: float = 0.0
+    error: str = ""
+    out_path: str = ""
+
+
+@cache
+def _robot_model(robot: str) -> RobotModel:
+    return RobotModel.build(get_robot(robot))
+
+
+def _cfg_key(cfg: AnnotateCfg) -> str:
+    return json.dumps(asdict(cfg), sort_keys=True, default=list)
+
+
+def up_to_date(job: ClipJob, cfg: AnnotateCfg) -> bool:
+    """The output exists, is newer than the motion and was made with `cfg`."""
+    out, src = Path(job.out_path), Path(job.motion_path)
+    if not out.is_file() or not src.is_file() or out.stat().st_mtime < src.stat().st_mtime:
+        return False
+    try:
+        params = load_terrain(out).params
+    except BwmInputError:
+        return False
+    return json.dumps(params.get("cfg", {}), sort_keys=True) == _cfg_key(cfg)
+
+
+def annotate_clip(job: ClipJob, cfg: AnnotateCfg, robot: str = "g1") -> ClipOutcome:
+    """Annotate one clip file and write its terrain JSON (and picture); never raises."""
+    import time
+
+    if up_to_date(job, cfg):
+        terrain = load_terrain(job.out_path)
+        return ClipOutcome(
+            job.name,
+            "skipped",
+            terrain.params.get("label"),
+            len(terrain.boxes),
+            out_path=job.out_path,
+        )
+    t0 = time.perf_counter()
+    try:
+        rm = _robot_model(robot)
+        motion = read_motion(job.motion_path, rm.robot.joint_names, fps=50.0)
+        res = annotate(rm, motion, cfg)
+        params = {"cfg": json.loads(_cfg_key(cfg)), "label": res.label, "timings_s": res.timings_s}
+        terrain = replace(res.terrain, params=params)
+        if job.plot_path:
+            from bwm.terrain.plot import plot_annotation
+
+            plot_annotation(motion, res, job.plot_path)
+        write_text_atomic(terrain.to_mjcf(), mjcf_path(job.out_path))
+        save_terrain(terrain, job.out_path)
+    except Exception as exc:  # One bad clip must not stop a corpus run; it is reported.
+        detail = exc.problem if isinstance(exc, BwmInputError) else repr(exc)
+        return ClipOutcome(job.name, "failed", error=detail or traceback.format_exc(limit=1))
+    return ClipOutcome(
+        job.name,
+        "done",
+        res.label,
+        len(terrain.boxes),
+        motion.num_frames,
+        time.perf_counter() - t0,
+        out_path=job.out_path,
+    )
+
+
+def _local(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
+    if workers <= 1:
+        yield from (annotate_clip(j, cfg, robot) for j in jobs)
+        return
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_robot_model, initargs=(robot,)
+    ) as pool:
+        futures = [pool.submit(annotate_clip, j, cfg, robot) for j in jobs]
+        yield from (f.result() for f in as_completed(futures))
+
+
+def _ray(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
+    try:
+        import ray
+    except ImportError:
+        raise BwmInputError(
+            "--backend ray", "Ray is not installed", "pip install 'bwm[ray]'"
+        ) from None
+    if not ray.is_initialized():
+        ray.init(
+            address=os.environ.get("RAY_ADDRESS"),
+            include_dashboard=False,
+            num_cpus=None if os.environ.get("RAY_ADDRESS") else workers,
+        )
+    remote = ray.remote(num_cpus=1)(annotate_clip)
+    pending = [remote.remote(j, cfg, robot) for j in jobs]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+BACKENDS: dict[str, Callable[..., Iterator[ClipOutcome]]] = {"local": _local, "ray": _ray}
+
+
+def run_jobs(
+    jobs: list[ClipJob],
+    cfg: AnnotateCfg,
+    *,
+    robot: str = "g1",
+    workers: int = 1,
+    backend: str = "local",
+    progress: bool = True,
+) -> list[ClipOutcome]:
+    """Annotate all jobs with the chosen backend, with a progress bar."""
+    from tqdm import tqdm
+
+    if backend not in BACKENDS:
+        raise BwmInputError(backend, "unknown backend", f"use one of {sorted(BACKENDS)}")
+    it: Iterable[ClipOutcome] = BACKENDS[backend](jobs, cfg, robot, workers)
+    outcomes = list(tqdm(it, total=len(jobs), disable=not progress, desc="annotate"))
+    order = {j.name: i for i, j in enumerate(jobs)}
+    return sorted(outcomes, key=lambda o: order[o.name])
+
+
+def summary(outcomes: list[ClipOutcome]) -> str:
+    """A markdown table of the outcomes and one line of totals."""
+    rows = [
+        [
+            o.name,
+            o.status,
+            o.label or "",
+            o.boxes,
+            o.frames,
+            f"{o.frames / 50.0 / o.seconds:.0f}x" if o.seconds else "",
+            o.error[:60],
+        ]
+        for o in outcomes
+    ]
+    table = markdown_table(
+        ["clip", "status", "label", "boxes", "frames", "real time", "error"], rows
+    )
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
+    return table + "\n" + ", ".join(f"{v} {k}" for k, v in counts.items())
+
+
+def update_manifest(corpus: Corpus, outcomes: list[ClipOutcome], manifest: Path) -> Corpus:
+    """Record terrain files (relative to the manifest) and labels of successful clips."""
+    for o in outcomes:
+        if o.status == "failed" or not o.out_path:
+            continue
+        rel = os.path.relpath(o.out_path, manifest.parent)
+        corpus = corpus.with_clip(replace(corpus.clip(o.name), terrain=rel, label=o.label))
+    save_corpus(corpus, manifest)
+    return corpus
+
+
+def mjcf_path(terrain_path: str | Path) -> Path:
+    """Where the MJCF twin of a terrain JSON goes: `x.terrain.json` -> `x.terrain.xml`."""
+    return Path(terrain_path).with_suffix(".xml")
+
+
+def write_text_atomic(text: str, path: Path) -> None:
+    """Write text to `path` through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
