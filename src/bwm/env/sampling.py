@@ -69,7 +69,7 @@ def clips_from(corpus_or_motions, joint_names: tuple[str, ...]) -> list[ClipSpec
     return [x if isinstance(x, ClipSpec) else ClipSpec(x) for x in corpus_or_motions]
 
 
-def _reference_qvel(m: Motion, scene: SceneModel) -> np.ndarray:
+def reference_qvel(m: Motion, scene: SceneModel) -> np.ndarray:
     """Generalized velocities of a clip: root linear (world), root angular (body), joints."""
     dt = 1.0 / m.fps
     grad = (lambda x: np.gradient(x, dt, axis=0)) if m.num_frames > 1 else np.zeros_like
@@ -100,9 +100,6 @@ def box_slot_arrays(terrain: Terrain | None, k: int, name: str = "") -> tuple[np
     return centers, quats, half
 
 
-_boxes = box_slot_arrays  # the name bwm.deploy.plant imports
-
-
 class MotionLibrary:
     """All clips' reference states, concatenated frame-wise on `device`."""
 
@@ -125,7 +122,7 @@ class MotionLibrary:
                 )
             m = c.motion
             qpos.append(scene.qpos(m.root_pos_w, m.root_quat_w, m.joint_pos))
-            qvel.append(_reference_qvel(m, scene))
+            qvel.append(reference_qvel(m, scene))
             lens.append(m.num_frames)
             boxes.append(box_slot_arrays(c.terrain, scene.cfg.num_box_slots, m.name))
         qpos_all, qvel_all = np.concatenate(qpos), np.concatenate(qvel)

@@ -1,0 +1,204 @@
+"""`bwm play` and `bwm serve`: the deployed policy live against MuJoCo at 50 Hz (sim-to-sim)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from bwm.errors import BwmInputError
+
+
+def _pin(cpu: int | None, rt_priority: int | None) -> None:
+    """Optional one-core pinning and real-time (SCHED_FIFO) priority, as a robot PC runs it."""
+    import os
+
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+    if rt_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+        except (OSError, AttributeError) as exc:
+            raise BwmInputError(
+                "--rt-priority", f"cannot switch to SCHED_FIFO ({exc})", "run as root or drop it"
+            ) from None
+
+
+def _setup(checkpoint: Path, robot: str, r_safe: float, threads: int):
+    import torch
+
+    from bwm.controller import Controller
+    from bwm.deploy.checkpoint import load_bwm
+    from bwm.deploy.plant import SimPlant
+    from bwm.robots import get_robot
+
+    # One core for the whole loop: intra-op threads only add scheduling jitter at batch 1.
+    torch.set_num_threads(threads)
+    model = load_bwm(checkpoint)
+    return Controller(model, r_safe), SimPlant(get_robot(robot))
+
+
+def _loop_cfg(duration_s: float | None, lookahead_frames: int):
+    from bwm.deploy.loop import LoopCfg
+    from bwm.deploy.window import WindowCfg
+
+    return LoopCfg(max_duration_s=duration_s, window=WindowCfg(lookahead_frames=lookahead_frames))
+
+
+class _ModeAnnouncer:
+    """Prints each mode change (the hold when a stream stops, and the resume)."""
+
+    def __init__(self) -> None:
+        self.mode = None
+
+    def __call__(self, snap) -> None:
+        if snap.mode != self.mode:
+            self.mode = snap.mode
+            what = {
+                "idle": "waiting for the first frames",
+                "running": "policy running",
+                "hold": "stream stopped: holding the default stand on direct PD",
+                "stopped": "stopped",
+            }[snap.mode.name.lower()]
+            print(f"[{snap.time_s:7.2f} s] {snap.mode.name.lower()}: {what}", flush=True)
+
+
+def _run(loop, viewer_port: int | None, host: str) -> None:
+    from bwm.deploy.console import ConsoleControl
+
+    loop.observers.append(_ModeAnnouncer())
+    viewer = None
+    if viewer_port is not None:
+        from bwm.deploy.viewer import LiveViewer, ViewerCfg
+
+        viewer = LiveViewer(loop, ViewerCfg(host=host, port=viewer_port)).start()
+        print(f"viewer: {viewer.url}")
+    print("type a safety radius (e.g. 2.5, inf) + Enter to change R_safe; Ctrl-C stops")
+    ConsoleControl(loop, sys.stdin, sys.stdout).start()
+    try:
+        report = loop.run()
+    except KeyboardInterrupt:
+        loop.stop("interrupted")
+        report = loop.report(loop.now_s())
+    finally:
+        if viewer is not None:
+            viewer.close()
+        loop.close()
+    print(report.text())
+
+
+def play(
+    checkpoint: Path,
+    /,
+    motion: Path,
+    record: Path | None = None,
+    r_safe: float = 3.0,
+    terrain: Path | None = None,
+    robot: str = "g1",
+    duration_s: float | None = None,
+    lookahead_frames: int = 10,
+    viewer_port: int | None = None,
+    csv_fps: float = 30.0,  # bwm.motion.io.LAFAN_CSV_FPS (a literal keeps --help import-free)
+    threads: int = 1,
+    cpu: int | None = None,
+    rt_priority: int | None = None,
+) -> int:
+    """Replay a motion file through the policy in real time and print stage timings.
+
+    Args:
+        checkpoint: A checkpoint written by `bwm train --policy bwm`.
+        motion: Any motion file the readers accept (.npz, .csv, .pkl).
+        record: Also write an MP4 of the rollout with the reference ghost (rendered after).
+        r_safe: Initial safety radius (change it while running by typing a number).
+        terrain: Terrain boxes (.json) the motion was annotated with.
+        robot: Robot the policy drives.
+        duration_s: Stop after this many seconds (default: the end of the motion).
+        lookahead_frames: Frames the replay runs ahead of the robot.
+        viewer_port: Also serve the web viewer on this port.
+        csv_fps: Frame rate of a .csv motion (the LAFAN1-G1 convention is 30).
+        threads: Torch threads (1: the one-core deployment budget).
+        cpu: Pin the whole process to this CPU core (default: let the OS schedule it).
+        rt_priority: Run the loop under SCHED_FIFO at this priority (1-99; needs root), so
+            other work on the machine cannot preempt it (default: normal scheduling).
+    """
+    from bwm.deploy.loop import LiveLoop
+    from bwm.deploy.render import QposRecorder, render_rollout
+    from bwm.deploy.sources import FileSource
+
+    controller, plant = _setup(checkpoint, robot, r_safe, threads)
+    names = plant.robot.joint_names
+    source = FileSource.from_file(motion, names, csv_fps=csv_fps, lookahead_frames=lookahead_frames)
+    if terrain is not None:
+        from bwm.terrain.box import load_terrain
+
+        plant.set_terrain(load_terrain(terrain))
+    m = source.motion
+    # Start on the first reference frame, as training episodes do (startup order matters).
+    plant.start_on(m)
+    recorder = QposRecorder()
+    observers = [recorder] if record is not None else []
+    loop = LiveLoop(controller, source, plant, _loop_cfg(duration_s, lookahead_frames), observers)
+    _pin(cpu, rt_priority)
+    print(f"playing {motion} ({m.num_frames} frames, {m.duration_s:.1f} s) at 50 Hz")
+    _run(loop, viewer_port, "127.0.0.1")
+    if record is not None:
+        import numpy as np
+
+        out = render_rollout(
+            plant.sim.models[0],
+            np.stack(recorder.robot),
+            np.stack(recorder.ref),
+            record,
+            mocap=(plant.sim.datas[0].mocap_pos, plant.sim.datas[0].mocap_quat),
+        )
+        print(f"wrote {out}")
+    plant.close()
+    return 0
+
+
+def serve(
+    checkpoint: Path,
+    /,
+    port: int = 8765,
+    viewer_port: int | None = 8080,
+    host: str = "127.0.0.1",
+    r_safe: float = 3.0,
+    robot: str = "g1",
+    duration_s: float | None = None,
+    lookahead_frames: int = 10,
+    threads: int = 1,
+    cpu: int | None = None,
+    rt_priority: int | None = None,
+) -> int:
+    """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
+
+    Args:
+        checkpoint: A checkpoint written by `bwm train --policy bwm`.
+        port: WebSocket port the command stream connects to.
+        viewer_port: Web viewer port (None: no viewer).
+        host: Address both servers bind (loopback by default; a LAN address to accept a rig).
+        r_safe: Initial safety radius.
+        robot: Robot the policy drives.
+        duration_s: Stop after this many seconds (default: until Ctrl-C).
+        lookahead_frames: Frames the robot plays behind the newest received one.
+        threads: Torch threads.
+        cpu: Pin the whole process to this CPU core (default: let the OS schedule it).
+        rt_priority: Run the loop under SCHED_FIFO at this priority (1-99; needs root), so
+            other work on the machine cannot preempt it (default: normal scheduling).
+    """
+    from bwm.deploy.loop import LiveLoop
+    from bwm.deploy.sources import WebSocketSource
+
+    controller, plant = _setup(checkpoint, robot, r_safe, threads)
+    try:
+        source = WebSocketSource(plant.robot.num_joints, host=host, port=port)
+    except OSError as exc:
+        raise BwmInputError(
+            f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
+        ) from None
+    plant.set_pose(plant.stand_qpos())
+    loop = LiveLoop(controller, source, plant, _loop_cfg(duration_s, lookahead_frames))
+    _pin(cpu, rt_priority)
+    print(f"command stream: {source.url} (idle until frames arrive)")
+    _run(loop, viewer_port, host)
+    plant.close()
+    return 0

@@ -1,0 +1,368 @@
+"""The real-time control loop: a command source drives the deployed step against MuJoCo at 50 Hz.
+
+One step, in the strict order of paper 3.4: read the command source, build c_t and s_t, run
+`bwm.controller.Controller.step` (E, filter against G_{t-1}, Transformer and heads), turn the
+action into PD targets, step 200 Hz physics four times. Every stage is timed; a step that ends
+after the next tick is an overrun, and the loop then skips to the next free tick instead of
+bursting to catch up. It sleeps to hold the rate, it never free-runs (unless `Pacing.FREE_RUN`
+is asked for, for offline recording).
+
+Modes (`LoopMode`): IDLE until the first look-ahead's worth of frames has arrived; RUNNING the
+policy; HOLD, a passive PD hold of the default stand when the stream stops for
+`hold_timeout_s`, left once a fresh look-ahead has arrived; STOPPED at the end of a file, at
+`stop()` or after `max_duration_s`. Entering and leaving HOLD is a hand-off to and from direct PD
+control, so G_{t-1} is discarded both times (paper 3.4); a behaviour-switch message discards it
+too. R_safe requested from any thread (CLI console, viewer, network message) is applied at the
+start of the next step.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from bwm.controller import Controller, InvalidateReason
+from bwm.deploy.plant import Plant
+from bwm.deploy.sources import CommandSource
+from bwm.deploy.timing import STAGES, StageClock, StepLog, timing_table
+from bwm.deploy.window import FrameBuffer, WindowBuilder, WindowCfg
+
+
+class LoopMode(enum.IntEnum):
+    """State of the loop."""
+
+    IDLE = 0
+    """Waiting for the first look-ahead of frames; PD stand."""
+    RUNNING = 1
+    """The policy drives the robot."""
+    HOLD = 2
+    """The stream stopped: passive PD hold of the default stand."""
+    STOPPED = 3
+    """Finished; `run` returns."""
+
+
+class Pacing(enum.Enum):
+    """How the loop spaces its steps."""
+
+    REALTIME = "realtime"
+    """Sleep to one step per control period (deployment, `bwm play`, `bwm serve`)."""
+    FREE_RUN = "free_run"
+    """As fast as possible, with time counted in control periods (offline recording, tests)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopCfg:
+    """Settings of the live loop."""
+
+    control_hz: float = 50.0  # paper 3.1
+    """Control rate."""
+    window: WindowCfg = field(default_factory=WindowCfg)
+    """Reference window, look-ahead and frame buffer."""
+    hold_timeout_s: float = 0.25
+    """No new frame for this long while running: switch to the PD hold."""
+    warmup_steps: int = 50
+    """Steps left out of the deadline and timing statistics (first calls allocate)."""
+    max_duration_s: float | None = None
+    """Stop after this much loop time (None: until the source ends or `stop()`)."""
+    pacing: Pacing = Pacing.REALTIME
+    """Real-time sleeping or free running."""
+    log_capacity: int = 1 << 16
+    """Steps kept in the per-step log (21 min at 50 Hz)."""
+    resync_slack_frames: int = 10
+    """A stream running ahead by more than look-ahead + this is jumped forward."""
+    min_lead_frames: int = 5
+    """The reference waits (repeats its frame) rather than come closer than this to the newest
+    frame (capped at the look-ahead): after a stall shorter than the hold timeout at most
+    window - this many frames stay extrapolated, instead of the whole window."""
+
+    def __post_init__(self) -> None:
+        if not (self.control_hz > 0 and self.hold_timeout_s > 0 and self.warmup_steps >= 0):
+            raise ValueError(f"bad loop config: {self}")
+        if self.resync_slack_frames < 0 or self.min_lead_frames < 0:
+            raise ValueError(f"bad loop config: {self}")
+
+    @property
+    def period_s(self) -> float:
+        """Control period."""
+        return 1.0 / self.control_hz
+
+
+class Snapshot(NamedTuple):
+    """The latest step, for viewers and recorders (a fresh object per step)."""
+
+    step: int
+    mode: LoopMode
+    time_s: float
+    robot_qpos: np.ndarray
+    """(nq,)."""
+    ref_qpos: np.ndarray | None
+    """The current reference frame as a qpos (nq,); None before any frame arrived."""
+    fired: bool
+    m2: float
+    r_safe: float
+    stage_ms: np.ndarray
+    """(len(STAGES),)."""
+    overruns: int
+    rejected: int
+
+
+@dataclass
+class LoopReport:
+    """Summary of a run."""
+
+    steps: int
+    running_steps: int
+    overruns_after_warmup: int
+    skipped_ticks: int
+    """Ticks of the 50 Hz grid left out after overruns (steps + skipped = elapsed ticks)."""
+    achieved_hz: float
+    hold_events: int
+    switches: int
+    rejected: dict
+    stop_reason: str
+    timings: str
+
+    def text(self) -> str:
+        """Human-readable summary with the p50 / p99 timing table."""
+        return (
+            f"steps {self.steps} (policy {self.running_steps}) at {self.achieved_hz:.2f} Hz, "
+            f"overruns after warm-up {self.overruns_after_warmup} "
+            f"(ticks skipped {self.skipped_ticks}), holds {self.hold_events}, "
+            f"switches {self.switches}, rejected {self.rejected or 0}, "
+            f"stopped: {self.stop_reason}\n{self.timings}"
+        )
+
+
+class LiveLoop:
+    """Drives a `Controller` from a `CommandSource` against a `Plant` (module docstring)."""
+
+    def __init__(
+        self,
+        controller: Controller,
+        source: CommandSource,
+        plant: Plant,
+        cfg: LoopCfg | None = None,
+        observers: list[Callable[[Snapshot], None]] | None = None,
+    ) -> None:
+        """Allocate buffers; the robot stays where the plant put it until `run`."""
+        self.cfg = cfg or LoopCfg()
+        self.controller, self.source, self.plant = controller, source, plant
+        nj = plant.robot.num_joints
+        self.buffer = FrameBuffer(self.cfg.window.buffer_frames, nj)
+        self.builder = WindowBuilder(self.cfg.window, nj)
+        self.log = StepLog(self.cfg.log_capacity)
+        self.clock = StageClock(controller.model)
+        self.observers = list(observers or [])
+        self.mode = LoopMode.IDLE
+        self.latest: Snapshot | None = None
+        self.current = -1
+        self.fresh = 0
+        self.hold_events = self.switches = self.overruns = self.skipped_ticks = 0
+        self.stop_reason = ""
+        self._zero_action = torch.zeros(1, nj)
+        self._stand = plant.pd_targets(self._zero_action)
+        self._a_prev: torch.Tensor | None = None
+        self._ended = False
+        self._last_frame_s = 0.0
+        self._pending_r_safe: float | None = None
+        self._stop = threading.Event()
+        self._t0 = time.perf_counter()
+
+    # Control from other threads ----------------------------------------------------------
+    def request_r_safe(self, value: float) -> None:
+        """Ask for a new safety radius; it applies at the start of the next step."""
+        if math.isnan(value) or value < 0:
+            raise ValueError(f"R_safe must be >= 0 (inf allowed), got {value}")
+        self._pending_r_safe = float(value)
+
+    def stop(self, reason: str = "stop requested") -> None:
+        """Make `run` return after the current step."""
+        self.stop_reason = self.stop_reason or reason
+        self._stop.set()
+
+    # One step ----------------------------------------------------------------------------
+    def now_s(self) -> float:
+        """Loop time: wall clock in real time, control periods counted when free running."""
+        if self.cfg.pacing is Pacing.FREE_RUN:
+            return self.log.count * self.cfg.period_s
+        return time.perf_counter() - self._t0
+
+    def _read_command(self, now: float) -> None:
+        poll = self.source.poll()
+        for frame in poll.frames:
+            self.buffer.push(frame)
+        if poll.frames:
+            self._last_frame_s = now
+            self.fresh += len(poll.frames)
+        self._ended = self._ended or poll.ended
+        if poll.r_safe is not None:
+            self._pending_r_safe = poll.r_safe
+        if self._pending_r_safe is not None:
+            self.controller.r_safe, self._pending_r_safe = self._pending_r_safe, None
+        if poll.switch and self.mode is LoopMode.RUNNING:
+            self.controller.invalidate(
+                torch.ones(1, dtype=torch.bool), InvalidateReason.BEHAVIOUR_SWITCH
+            )
+            self.switches += 1
+
+    def _enough_fresh(self) -> bool:
+        return self.fresh > self.cfg.window.lookahead_frames or (self._ended and self.fresh > 0)
+
+    def _update_mode(self, now: float) -> None:
+        lookahead = self.cfg.window.lookahead_frames
+        if self.mode in (LoopMode.IDLE, LoopMode.HOLD) and self._enough_fresh():
+            if self.mode is LoopMode.HOLD:
+                self._handoff()
+            self.mode = LoopMode.RUNNING
+            self.current = max(self.buffer.newest - lookahead, self.buffer.newest - self.fresh + 1)
+            return
+        if self.mode is not LoopMode.RUNNING:
+            return
+        lead = self.buffer.newest - self.current
+        if self._ended or lead > min(self.cfg.min_lead_frames, lookahead):
+            self.current += 1
+        if self._ended and self.current >= self.buffer.newest:
+            self.mode = LoopMode.STOPPED
+            self.stop_reason = self.stop_reason or "end of the command stream"
+        elif not self._ended and now - self._last_frame_s > self.cfg.hold_timeout_s:
+            self.mode, self.fresh = LoopMode.HOLD, 0
+            self.hold_events += 1
+            self._handoff()
+        elif self.buffer.newest - self.current > lookahead + self.cfg.resync_slack_frames:
+            self.current = self.buffer.newest - lookahead
+
+    def _handoff(self) -> None:
+        """To or from direct PD control: G_{t-1} no longer describes the situation."""
+        self.controller.invalidate(torch.ones(1, dtype=torch.bool), InvalidateReason.PD_HANDOFF)
+        # The PD hold applied the default pose, i.e. action zero: that is a_{t-1} on resuming.
+        self._a_prev = self._zero_action
+
+    def step(self) -> int:
+        """One control step (no sleeping); returns its row in `log`."""
+        row, log = self.log.row(), self.log
+        t = [time.perf_counter()]
+        now = self.now_s()
+        self._read_command(now)
+        self._update_mode(now)
+        t.append(time.perf_counter())
+        result = None
+        if self.mode is LoopMode.RUNNING:
+            root_pos, root_mat, state = self.plant.observe()
+            window = self.builder.build(self.buffer, self.current, root_pos, root_mat)
+            t.append(time.perf_counter())
+            result = self.controller.step(window, state, a_prev=self._a_prev)
+            self._a_prev = None
+            t += [self.clock.encoder_done, self.clock.filter_done, time.perf_counter()]
+            targets = self.plant.pd_targets(result.action)
+        else:
+            t += [t[-1]] * 4
+            targets = self._stand
+        t.append(time.perf_counter())
+        if self.mode is not LoopMode.STOPPED:
+            self.plant.step(targets)
+        t.append(time.perf_counter())
+        log.stage_s[row] = np.diff(t)
+        self._log_step(row, result)
+        return row
+
+    def _log_step(self, row: int, result) -> None:
+        log = self.log
+        log.mode[row] = self.mode
+        log.ref_index[row] = self.current
+        r = self.controller.r_safe
+        log.r_safe[row] = float(r) if not isinstance(r, torch.Tensor) else float(r[0])
+        if result is not None:
+            log.fired[row] = bool(result.fired[0])
+            log.passed_through[row] = bool(result.passed_through[0])
+            log.m2[row] = float(result.m2[0])
+        else:
+            log.fired[row] = log.passed_through[row] = False
+            log.m2[row] = 0.0
+        self._publish(row)
+
+    def _publish(self, row: int) -> None:
+        ref = None
+        if self.buffer.count:
+            f = self.builder.frame(self.buffer, max(self.current, 0))
+            ref = self.plant.qpos_of(*f)
+        log = self.log
+        self.latest = Snapshot(
+            step=log.count - 1,
+            mode=self.mode,
+            time_s=self.now_s(),
+            robot_qpos=self.plant.qpos,
+            ref_qpos=ref,
+            fired=bool(log.fired[row]),
+            m2=float(log.m2[row]),
+            r_safe=float(log.r_safe[row]),
+            stage_ms=log.stage_s[row] * 1e3,
+            overruns=self.overruns,
+            rejected=self.source.stats.num_rejected,
+        )
+        for observer in self.observers:
+            observer(self.latest)
+
+    # The paced loop ----------------------------------------------------------------------
+    def run(self) -> LoopReport:
+        """Step until STOPPED, `stop()` or `max_duration_s`; returns the report."""
+        period, cfg = self.cfg.period_s, self.cfg
+        self._t0 = time.perf_counter()
+        tick = self._t0
+        while self.mode is not LoopMode.STOPPED and not self._stop.is_set():
+            if cfg.max_duration_s is not None and self.now_s() >= cfg.max_duration_s:
+                self.stop_reason = self.stop_reason or "max duration"
+                break
+            start = time.perf_counter()
+            row = self.step()
+            end = time.perf_counter()
+            self.log.compute_s[row] = end - start
+            self.log.wake_late_s[row] = max(0.0, start - tick)
+            late = cfg.pacing is Pacing.REALTIME and end > tick + period
+            self.log.overrun[row] = late
+            if late and self.log.count > cfg.warmup_steps:
+                self.overruns += 1
+            tick += period
+            if cfg.pacing is Pacing.REALTIME:
+                if late:
+                    skip = math.floor((end - tick) / period + 1.0)
+                    tick += period * skip
+                    self.skipped_ticks += skip
+                time.sleep(max(0.0, tick - time.perf_counter()))
+        if self.mode is not LoopMode.STOPPED:
+            self.mode = LoopMode.STOPPED
+        return self.report(time.perf_counter() - self._t0)
+
+    def report(self, elapsed_s: float) -> LoopReport:
+        """Summary of the steps so far (`elapsed_s`: wall time they took)."""
+        skip = self.cfg.warmup_steps
+        running = self.log.column("mode", skip) == LoopMode.RUNNING
+        steps = self.log.count
+        hz = steps / elapsed_s if self.cfg.pacing is Pacing.REALTIME and elapsed_s > 0 else 0.0
+        return LoopReport(
+            steps=steps,
+            running_steps=int((self.log.column("mode") == LoopMode.RUNNING).sum()),
+            overruns_after_warmup=self.overruns,
+            skipped_ticks=self.skipped_ticks,
+            achieved_hz=hz,
+            hold_events=self.hold_events,
+            switches=self.switches,
+            rejected=dict(self.source.stats.rejected),
+            stop_reason=self.stop_reason or "stopped",
+            timings=timing_table(self.log, skip, running),
+        )
+
+    def close(self) -> None:
+        """Detach the timing hooks and close the source (the plant belongs to the caller)."""
+        self.clock.remove()
+        self.source.close()
+
+
+__all__ = ["STAGES", "LiveLoop", "LoopCfg", "LoopMode", "LoopReport", "Pacing", "Snapshot"]

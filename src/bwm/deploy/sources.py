@@ -1,0 +1,305 @@
+"""Command sources: where the live loop's reference frames come from (paper 3.1).
+
+One interface, `CommandSource`: the loop calls `poll()` once per control step and gets every
+frame and control message that arrived since the last call. Two implementations:
+
+- `FileSource`: replay of any motion file `bwm.motion.io.read_motion` accepts, streamed at the
+  control rate. It can see ahead, so its first poll delivers the look-ahead frames at once.
+- `WebSocketSource`: a WebSocket server on a loopback (or LAN) address that a VR rig, a planner
+  or another process sends JSON messages to (format: docs/live_control.md and `parse_message`).
+
+WebSocket rather than ZeroMQ: viser already needs `websockets`, so there is no new dependency; a
+browser (WebXR headsets, a web planner) can send to it directly; one TCP connection keeps
+messages in order, and JSON text is easy to produce and debug from any language. At 50 Hz on a
+LAN, TCP's head-of-line blocking is not the limit; a stalled stream is detected by the loop's
+hold timeout either way.
+
+Malformed or out-of-order messages are rejected and counted by reason, never raised: parsing
+runs in the server thread and nothing it receives can reach the loop except a valid `Frame`.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from bwm.motion.io import LAFAN_CSV_FPS
+from bwm.motion.motion import UNIT_QUAT_TOLERANCE, Motion
+
+MAX_MESSAGE_BYTES = 65536
+"""Largest WebSocket message accepted (a frame is about 1 KB of JSON)."""
+MAX_QUEUED_MESSAGES = 1024
+"""Valid messages kept between two polls; older ones are dropped (counted as overflow)."""
+
+
+class Frame(NamedTuple):
+    """One reference frame: the pose the command source wants the robot in, 0.02 s apart."""
+
+    root_pos_w: np.ndarray
+    """Root (pelvis) position in the world, metres, (3,)."""
+    root_quat_w: np.ndarray
+    """Root orientation w, x, y, z, unit norm, (4,)."""
+    joint_pos: np.ndarray
+    """Joint angles in the robot's control order, radians, (J,)."""
+
+
+@dataclass
+class Poll:
+    """What arrived since the last `poll`."""
+
+    frames: list[Frame] = field(default_factory=list)
+    """New frames, oldest first."""
+    switch: bool = False
+    """A behaviour switch was commanded (the loop discards G_{t-1})."""
+    r_safe: float | None = None
+    """The newest requested safety radius, if any."""
+    ended: bool = False
+    """The source has no more frames and never will (end of file)."""
+
+
+@dataclass
+class SourceStats:
+    """Counters of a source (written by the receiving thread, read by anyone)."""
+
+    accepted: int = 0
+    """Valid messages of any type."""
+    rejected: collections.Counter = field(default_factory=collections.Counter)
+    """Rejected messages by reason."""
+    connections: int = 0
+    """Clients that connected so far."""
+
+    @property
+    def num_rejected(self) -> int:
+        """All rejected messages."""
+        return sum(self.rejected.values())
+
+
+@runtime_checkable
+class CommandSource(Protocol):
+    """Anything that supplies reference frames and control messages to the live loop."""
+
+    stats: SourceStats
+    can_see_ahead: bool
+    """True when future frames are available ahead of time (file replay)."""
+
+    def poll(self) -> Poll:
+        """Everything that arrived since the last call; never blocks, never raises."""
+
+    def close(self) -> None:
+        """Release threads and sockets."""
+
+
+class FileSource:
+    """Replay of a motion clip at the control rate, one frame per poll after a look-ahead burst."""
+
+    can_see_ahead = True
+
+    def __init__(self, motion: Motion, lookahead_frames: int = 10) -> None:
+        """Stream `motion` (already at the control rate).
+
+        Args:
+            motion: The clip; its joint columns must be in control order.
+            lookahead_frames: Frames delivered on the first poll beyond the first one.
+        """
+        self.motion = motion
+        self.stats = SourceStats()
+        self._next = 0
+        self._burst = 1 + lookahead_frames
+
+    @classmethod
+    def from_file(
+        cls,
+        path: str | Path,
+        joint_names: tuple[str, ...],
+        control_hz: float = 50.0,
+        csv_fps: float = LAFAN_CSV_FPS,
+        **kw,
+    ) -> FileSource:
+        """Read any motion format `read_motion` accepts, resampled to `control_hz`.
+
+        `csv_fps` is the frame rate of a .csv file (which does not store one); `kw` go to the
+        constructor.
+        """
+        from bwm.motion.io import read_motion
+
+        return cls(read_motion(path, joint_names, fps=control_hz, csv_fps=csv_fps), **kw)
+
+    def poll(self) -> Poll:
+        """The next frame (the first poll: the first 1 + look-ahead frames)."""
+        m, n = self.motion, self._burst if self._next == 0 else 1
+        stop = min(self._next + n, m.num_frames)
+        frames = [
+            Frame(m.root_pos_w[i], m.root_quat_w[i], m.joint_pos[i])
+            for i in range(self._next, stop)
+        ]
+        self.stats.accepted += len(frames)
+        self._next = stop
+        return Poll(frames=frames, ended=stop >= m.num_frames)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class Rejected(ValueError):
+    """A message that is not valid; `reason` is the counter key."""
+
+    def __init__(self, reason: str) -> None:
+        """Remember the reason."""
+        super().__init__(reason)
+        self.reason = reason
+
+
+def _vector(msg: dict, key: str, n: int) -> np.ndarray:
+    value = msg.get(key)
+    if not isinstance(value, list) or len(value) != n:
+        raise Rejected(f"bad_{key}")
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value):
+        raise Rejected(f"bad_{key}")
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        raise Rejected("non_finite")
+    return arr
+
+
+def _r_safe(value: object) -> float:
+    if value == "inf":
+        return math.inf
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise Rejected("bad_r_safe")
+    value = float(value)
+    if math.isnan(value) or value < 0:
+        raise Rejected("bad_r_safe")
+    return value
+
+
+def parse_message(text: str | bytes, num_joints: int) -> tuple[str, object]:
+    """Validate one message; returns ("frame", (seq, Frame)), ("switch", None) or ("r_safe", r).
+
+    Messages are JSON objects with a "type":
+      {"type": "frame", "seq": int, "root_pos": [3], "root_quat": [4 wxyz], "joint_pos": [J]}
+      {"type": "switch"}                 a behaviour switch: the filter passes the next step
+      {"type": "r_safe", "value": 2.5}   new safety radius (>= 0, or "inf"), next step on
+
+    Raises:
+        Rejected: With a short reason ("binary", "json", "not_object", "type", "seq",
+            "bad_root_pos", "bad_root_quat", "bad_joint_pos", "non_finite", "quat_norm",
+            "bad_r_safe").
+    """
+    if isinstance(text, bytes):
+        raise Rejected("binary")
+    try:
+        msg = json.loads(text)
+    except (ValueError, RecursionError):
+        raise Rejected("json") from None
+    if not isinstance(msg, dict):
+        raise Rejected("not_object")
+    kind = msg.get("type")
+    if kind == "switch":
+        return "switch", None
+    if kind == "r_safe":
+        return "r_safe", _r_safe(msg.get("value"))
+    if kind != "frame":
+        raise Rejected("type")
+    seq = msg.get("seq")
+    if not isinstance(seq, int) or isinstance(seq, bool):
+        raise Rejected("seq")
+    pos, quat = _vector(msg, "root_pos", 3), _vector(msg, "root_quat", 4)
+    joints = _vector(msg, "joint_pos", num_joints)
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > UNIT_QUAT_TOLERANCE:
+        raise Rejected("quat_norm")
+    return "frame", (seq, Frame(pos, quat / norm, joints))
+
+
+class WebSocketSource:
+    """A WebSocket server receiving frames and control messages (`parse_message` format).
+
+    Frames must carry strictly increasing `seq`; a repeated or older one is rejected as
+    "out_of_order". Frames are taken as 1 / control_hz apart: `seq` orders them, it does not
+    time them, and a gap in `seq` is not interpolated.
+    """
+
+    can_see_ahead = False
+
+    def __init__(self, num_joints: int, host: str = "127.0.0.1", port: int = 8765) -> None:
+        """Start listening (port 0 picks a free port; see `.port`).
+
+        Args:
+            num_joints: Joint values each frame must carry.
+            host: Address to bind; loopback by default.
+            port: TCP port.
+        """
+        from websockets.sync.server import serve
+
+        self.num_joints = num_joints
+        self.stats = SourceStats()
+        self._lock = threading.Lock()
+        self._queue: collections.deque = collections.deque(maxlen=MAX_QUEUED_MESSAGES)
+        self._last_seq: int | None = None
+        self._server = serve(self._handle, host, port, max_size=MAX_MESSAGE_BYTES, compression=None)
+        self.host, self.port = host, self._server.socket.getsockname()[1]
+        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        """ws://host:port of the server."""
+        return f"ws://{self.host}:{self.port}"
+
+    def _handle(self, conn) -> None:
+        from websockets.exceptions import WebSocketException
+
+        with self._lock:
+            self.stats.connections += 1
+        try:
+            for text in conn:
+                self.receive(text)
+        except (WebSocketException, OSError):
+            # A client that vanishes mid-message is the stream stopping, which the loop's
+            # hold timeout handles; it must not take the server thread down.
+            return
+
+    def receive(self, text: str | bytes) -> None:
+        """Validate and queue one message (the server thread calls this; public for tests)."""
+        with self._lock:
+            try:
+                kind, value = parse_message(text, self.num_joints)
+                if kind == "frame":
+                    seq, value = value
+                    if self._last_seq is not None and seq <= self._last_seq:
+                        raise Rejected("out_of_order")
+                    self._last_seq = seq
+            except Rejected as exc:
+                self.stats.rejected[exc.reason] += 1
+                return
+            if len(self._queue) == self._queue.maxlen:
+                self.stats.rejected["overflow"] += 1
+            self._queue.append((kind, value))
+            self.stats.accepted += 1
+
+    def poll(self) -> Poll:
+        """Drain the queue: frames in order, whether a switch came, the newest R_safe."""
+        out = Poll()
+        with self._lock:
+            items = list(self._queue)
+            self._queue.clear()
+        for kind, value in items:
+            if kind == "frame":
+                out.frames.append(value)
+            elif kind == "switch":
+                out.switch = True
+            else:
+                out.r_safe = value
+        return out
+
+    def close(self) -> None:
+        """Stop the server and its thread."""
+        self._server.shutdown()
+        self._thread.join(timeout=5.0)

@@ -1,0 +1,107 @@
+"""Per-stage timings and the per-step log of the live loop, in arrays allocated up front."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+STAGES = (
+    "read_command",
+    "build_window",
+    "encoder",
+    "filter",
+    "transformer",
+    "pd",
+    "physics",
+)
+"""Timed stages of one control step, in order. build_window includes s_t; transformer includes
+the heads; physics is the decimation substeps of MuJoCo."""
+
+
+class StageClock:
+    """Timestamps inside `Controller.step` from module hooks, so the step is not re-implemented.
+
+    The encoder's forward hook marks the end of E; the Transformer input projection's pre-hook
+    marks the end of the filter (control_step calls it right after retracting z).
+    """
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        """Attach the hooks to `model.encoder` and `model.core.input`."""
+        self.encoder_done = 0.0
+        self.filter_done = 0.0
+        self._handles = [
+            model.encoder.register_forward_hook(self._mark_encoder),
+            model.core.input.register_forward_pre_hook(self._mark_filter),
+        ]
+
+    def _mark_encoder(self, *_args) -> None:
+        self.encoder_done = time.perf_counter()
+
+    def _mark_filter(self, *_args) -> None:
+        self.filter_done = time.perf_counter()
+
+    def remove(self) -> None:
+        """Detach the hooks."""
+        for h in self._handles:
+            h.remove()
+
+
+class StepLog:
+    """What every step did, in preallocated arrays of `capacity` rows (a ring when full)."""
+
+    def __init__(self, capacity: int) -> None:
+        """Allocate every column once."""
+        self.capacity = capacity
+        self.stage_s = np.zeros((capacity, len(STAGES)))
+        self.compute_s = np.zeros(capacity)
+        self.wake_late_s = np.zeros(capacity)
+        self.overrun = np.zeros(capacity, dtype=bool)
+        self.mode = np.zeros(capacity, dtype=np.int8)
+        self.fired = np.zeros(capacity, dtype=bool)
+        self.passed_through = np.zeros(capacity, dtype=bool)
+        self.m2 = np.zeros(capacity)
+        self.r_safe = np.zeros(capacity)
+        self.ref_index = np.zeros(capacity, dtype=np.int64)
+        self.count = 0
+
+    def row(self) -> int:
+        """The row of the step being logged now (call once per step, before writing)."""
+        r = self.count % self.capacity
+        self.count += 1
+        return r
+
+    def last(self, n: int) -> slice | np.ndarray:
+        """Row indices of the last `n` logged steps, oldest first."""
+        n = min(n, self.count, self.capacity)
+        if self.count <= self.capacity:
+            return slice(self.count - n, self.count)
+        return (np.arange(self.count - n, self.count)) % self.capacity
+
+    def column(self, name: str, skip: int = 0) -> np.ndarray:
+        """A column over every kept step after the first `skip` steps, oldest first."""
+        return getattr(self, name)[self.last(max(0, self.count - skip))]
+
+
+def percentiles_ms(samples_s: np.ndarray) -> tuple[float, float]:
+    """(p50, p99) in milliseconds of a 1-D array of seconds (nan, nan when empty)."""
+    if samples_s.size == 0:
+        return float("nan"), float("nan")
+    p50, p99 = np.percentile(samples_s, [50, 99])
+    return float(p50 * 1e3), float(p99 * 1e3)
+
+
+def timing_table(log: StepLog, skip: int, running: np.ndarray | None = None) -> str:
+    """A plain-text table of p50 / p99 per stage over steps after `skip` (policy steps only)."""
+    stage = log.column("stage_s", skip)
+    total = log.column("compute_s", skip)
+    if running is not None:
+        stage, total = stage[running], total[running]
+    lines = [f"{'stage':<14}{'p50 ms':>9}{'p99 ms':>9}"]
+    for i, name in enumerate(STAGES):
+        p50, p99 = percentiles_ms(stage[:, i])
+        lines.append(f"{name:<14}{p50:>9.3f}{p99:>9.3f}")
+    p50, p99 = percentiles_ms(total)
+    lines.append(f"{'step total':<14}{p50:>9.3f}{p99:>9.3f}")
+    return "\n".join(lines)

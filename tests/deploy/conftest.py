@@ -1,0 +1,66 @@
+"""Fixtures of the live-control tests: a small untrained BWM, a plant, a checkpoint, a clip."""
+
+from __future__ import annotations
+
+import types
+
+import pytest
+import torch
+from tests.conftest import standing_motion
+
+from bwm.model import BehaviorWorldModel, ModelCfg
+
+SMALL = ModelCfg(
+    d_model=32,
+    num_layers=1,
+    num_heads=2,
+    ffn_dim=64,
+    encoder_hidden=(64,),
+    decoder_hidden=(64,),
+    critic_hidden=(32,),
+)
+"""Timing and plumbing need no skill: the smallest network keeps the tests fast."""
+
+
+@pytest.fixture(scope="session")
+def small_model() -> BehaviorWorldModel:
+    torch.manual_seed(0)
+    return BehaviorWorldModel(SMALL).eval()
+
+
+@pytest.fixture
+def plant(g1):
+    from bwm.deploy.plant import SimPlant
+
+    p = SimPlant(g1)
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope="session")
+def checkpoint_path(tmp_path_factory, small_model):
+    """A checkpoint in `bwm train`'s layout (policy state under "model.", the train config)."""
+    path = tmp_path_factory.mktemp("ckpt") / "small.pt"
+    policy = {f"model.{k}": v for k, v in small_model.state_dict().items()}
+    cfg = types.SimpleNamespace(policy="bwm", model=small_model.cfg)
+    torch.save({"policy": policy, "train_cfg": cfg}, path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def standing_file(tmp_path_factory, g1, g1_model):
+    """A 2 s kinematic clip written as a bwm .npz."""
+    from bwm.motion.io import write_motion
+
+    path = tmp_path_factory.mktemp("motion") / "standing.npz"
+    write_motion(path, standing_motion(g1, num_frames=100), g1_model)
+    return path
+
+
+@pytest.fixture
+def one_thread():
+    """Torch on one thread, as the deployed loop runs (batch 1 gains nothing from more)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

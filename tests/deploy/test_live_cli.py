@@ -1,0 +1,98 @@
+"""`bwm play` end to end on a real sample clip, in real time, with a recording."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from bwm.cli.play import play
+
+
+@pytest.mark.samples
+def test_play_a_sample_prints_stage_timings(
+    samples, checkpoint_path, capsys, monkeypatch, one_thread
+):
+    import io
+
+    clip = samples.path(samples.clips[0].motion)
+    monkeypatch.setattr(sys, "stdin", io.StringIO("2.0\n"))
+    assert play(checkpoint_path, motion=clip, duration_s=2.0) == 0
+    out = capsys.readouterr().out
+    assert "p50 ms" in out and "p99 ms" in out
+    for stage in (
+        "read_command",
+        "build_window",
+        "encoder",
+        "filter",
+        "transformer",
+        "pd",
+        "physics",
+    ):
+        assert stage in out
+    assert "R_safe -> 2 from the next step" in out
+    assert "steps 100" in out or "steps 99" in out or "ticks skipped" in out
+
+
+def test_play_records_a_video(
+    standing_file, checkpoint_path, tmp_path, capsys, monkeypatch, one_thread
+):
+    import io
+
+    from bwm.deploy.render import RenderError, select_gl_backend
+
+    try:
+        select_gl_backend()
+    except RenderError as exc:
+        pytest.skip(str(exc))
+    monkeypatch.setattr(sys, "stdin", io.StringIO(""))
+    out = tmp_path / "play.mp4"
+    assert play(checkpoint_path, motion=standing_file, duration_s=0.3, record=out) == 0
+    assert out.is_file() and out.stat().st_size > 0
+    assert f"wrote {out}" in capsys.readouterr().out
+
+
+def test_serve_runs_a_stream_and_reports(checkpoint_path, capsys, monkeypatch, one_thread):
+    import io
+    import json
+    import socket
+    import threading
+    import time
+
+    from websockets.sync.client import connect
+
+    from bwm.cli.play import serve
+    from bwm.robots import get_robot
+
+    with socket.socket() as s:  # a free loopback port for the command stream
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(sys, "stdin", io.StringIO(""))
+    result = {}
+    args = {"port": port, "viewer_port": None, "duration_s": 2.5}
+    thread = threading.Thread(target=lambda: result.update(rc=serve(checkpoint_path, **args)))
+    thread.start()
+    g1 = get_robot("g1")
+    frame = {
+        "type": "frame",
+        "root_pos": [0.0, 0.0, g1.default_root_height_m],
+        "root_quat": [1.0, 0.0, 0.0, 0.0],
+        "joint_pos": g1.default_joint_pos_rad.tolist(),
+    }
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            ws = connect(f"ws://127.0.0.1:{port}")
+            break
+        except OSError:
+            assert time.monotonic() < deadline, "serve did not listen"
+            time.sleep(0.05)
+    with ws:
+        for seq in range(40):
+            ws.send(json.dumps({**frame, "seq": seq}))
+            time.sleep(0.02)
+    thread.join(timeout=30)
+    out = capsys.readouterr().out
+    assert result == {"rc": 0}
+    assert "running: policy running" in out and "hold: stream stopped" in out
+    assert "p99 ms" in out
