@@ -1,6 +1,7 @@
 """Does training learn? BWM and MLP baseline on one short real clip, CPU backend, 2 threads.
 
-Prints the curve (mean reward per step and mean finished-episode length), the first and last
+Prints the curve (mean tracking reward per step, i.e. the sum of the Table 2 tracking terms,
+and mean finished-episode length), the first and last
 tenth's means and their ratio, for each policy. Usage:
 
     .venv/bin/python benchmarks/learn_check.py [--minutes 10] [--policies bwm,mlp]
@@ -47,7 +48,7 @@ def run(policy: str, minutes: float, args) -> dict:
     rewards, lengths = [], []
     while time.monotonic() < deadline and runner.iteration < args.max_iterations:
         stats = runner.iterate()
-        rewards.append(stats["reward/total"])
+        rewards.append(stats.get("reward/tracking", stats["reward/total"]))
         lengths.append(stats.get("episode/length", float("nan")))
         if runner.iteration % args.print_every == 0:
             print(
@@ -84,7 +85,10 @@ def main() -> None:
     p.add_argument("--out", default="runs/learn_check")
     args = p.parse_args()
     results = [run(name, args.minutes, args) for name in args.policies.split(",")]
-    print("\npolicy  iterations  reward first->last (ratio)  episode length first->last (ratio)")
+    print(
+        "\npolicy  iterations  tracking reward first->last (ratio)  "
+        "episode length first->last (ratio)"
+    )
     for r in results:
         print(
             f"{r['policy']:6}  {r['iterations']:10d}  {r['reward_first']:.4f} -> "

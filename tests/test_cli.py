@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from tests.conftest import standing_motion
 
 from bwm.cli import COMMANDS, main
 from bwm.motion.io import read_motion, write_npz
-from tests.conftest import standing_motion
 
 
 def test_usage_lists_every_command(capsys):

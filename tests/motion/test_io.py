@@ -6,11 +6,11 @@ import pickle
 
 import numpy as np
 import pytest
+from tests.conftest import standing_motion
 
 from bwm.errors import BwmInputError
 from bwm.motion.io import read_motion, write_csv, write_motion, write_npz
 from bwm.motion.resample import resample
-from tests.conftest import standing_motion
 
 
 def _same(a, b, atol=0.0):
@@ -36,8 +36,17 @@ def test_npz_writer_has_beyondmimic_fields(g1, g1_model, tmp_path):
     motion = standing_motion(g1, num_frames=20)
     write_npz(tmp_path / "c.npz", motion, g1_model)
     with np.load(tmp_path / "c.npz") as f:
-        assert {"fps", "joint_pos", "joint_vel", "body_pos_w", "body_quat_w", "body_lin_vel_w",
-                "body_ang_vel_w", "joint_names", "body_names"} <= set(f.files)
+        assert {
+            "fps",
+            "joint_pos",
+            "joint_vel",
+            "body_pos_w",
+            "body_quat_w",
+            "body_lin_vel_w",
+            "body_ang_vel_w",
+            "joint_names",
+            "body_names",
+        } <= set(f.files)
         assert f["joint_pos"].shape == (20, 29) and f["body_pos_w"].shape == (20, 30, 3)
         assert f["body_names"][0] == "pelvis"
 
@@ -90,10 +99,14 @@ def test_nan(g1, tmp_path):
 def test_unknown_joint_names(g1, tmp_path):
     names = list(g1.joint_names)
     names[3] = "left_knee_pitch"
-    path = _npz(tmp_path, fps=np.array([50]), joint_pos=np.zeros((5, 36)),
-                joint_names=np.array(names))
-    with pytest.raises(BwmInputError, match=r"unknown: \['left_knee_pitch'\].*missing: "
-                                            r"\['left_knee_joint'\]"):
+    path = _npz(
+        tmp_path, fps=np.array([50]), joint_pos=np.zeros((5, 36)), joint_names=np.array(names)
+    )
+    with pytest.raises(
+        BwmInputError,
+        match=r"unknown: \['left_knee_pitch'\].*missing: "
+        r"\['left_knee_joint'\]",
+    ):
         read_motion(path, g1.joint_names)
 
 
@@ -111,8 +124,14 @@ def test_fps_missing(g1, tmp_path):
     with pytest.raises(BwmInputError, match=r"no `fps` field"):
         read_motion(path, g1.joint_names)
     with open(tmp_path / "g.pkl", "wb") as f:
-        pickle.dump({"root_pos": np.zeros((3, 3)), "root_rot": np.tile([0, 0, 0, 1.0], (3, 1)),
-                     "dof_pos": np.zeros((3, 29))}, f)
+        pickle.dump(
+            {
+                "root_pos": np.zeros((3, 3)),
+                "root_rot": np.tile([0, 0, 0, 1.0], (3, 1)),
+                "dof_pos": np.zeros((3, 29)),
+            },
+            f,
+        )
     with pytest.raises(BwmInputError, match=r"g\.pkl.*no `fps` field"):
         read_motion(tmp_path / "g.pkl", g1.joint_names)
 

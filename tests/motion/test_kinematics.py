@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.conftest import standing_motion
 
 from bwm.motion.io import read_motion
 from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.samples import cache_dir
-from tests.conftest import standing_motion
 
 AMP_CLIPS = ["walk_forward_loop_002__A022", "fallAndGetUp1_subject1", "idle_turn_360_001__A047"]
 
@@ -35,7 +35,9 @@ def test_fk_reproduces_holosoma_lower_body(g1, g1_model, samples):
     motion = read_motion(samples.path(samples.clip("motion_crawl_slope").motion), g1.joint_names)
     kin = forward_kinematics(g1_model, motion)
     for i, body in enumerate(kin.body_names):
-        err = np.linalg.norm(kin.body_pos_w[:, i] - raw["body_pos_w"][:, names.index(body)], axis=-1)
+        err = np.linalg.norm(
+            kin.body_pos_w[:, i] - raw["body_pos_w"][:, names.index(body)], axis=-1
+        )
         lower = body == "pelvis" or any(k in body for k in ("hip", "knee", "ankle"))
         assert err.max() < (1e-3 if lower else 1.5e-2), body
 

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from tests.conftest import standing_motion
 
 from bwm.errors import BwmInputError
 from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
@@ -13,14 +14,19 @@ from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.motion.resample import resample
 from bwm.motion.validate import findings
-from tests.conftest import standing_motion
 
 
 def test_resample_is_exact_for_linear_joints_and_constant_rate_yaw(g1):
     motion = standing_motion(g1, num_frames=31, fps=30.0, wiggle_rad=0.0, yaw_rate_rad_s=0.8)
     ramp = np.linspace(0, 1, 31)[:, None] * np.ones(29)
-    motion = Motion(name="m", fps=30.0, root_pos_w=motion.root_pos_w,
-                    root_quat_w=motion.root_quat_w, joint_pos=ramp, joint_names=g1.joint_names)
+    motion = Motion(
+        name="m",
+        fps=30.0,
+        root_pos_w=motion.root_pos_w,
+        root_quat_w=motion.root_quat_w,
+        joint_pos=ramp,
+        joint_names=g1.joint_names,
+    )
     out = resample(motion, 50.0)
     t = np.arange(out.num_frames) / 50.0
     assert out.num_frames == 51  # 1 s at 50 Hz
@@ -33,37 +39,65 @@ def test_resample_is_exact_for_linear_joints_and_constant_rate_yaw(g1):
 
 def test_findings_measure_penetration_and_joint_limits(g1, g1_model):
     motion = standing_motion(g1, wiggle_rad=0.0)
-    high = Motion(name="h", fps=50.0, root_pos_w=motion.root_pos_w + [0, 0, 0.2],
-                  root_quat_w=motion.root_quat_w, joint_pos=motion.joint_pos,
-                  joint_names=g1.joint_names)
+    high = Motion(
+        name="h",
+        fps=50.0,
+        root_pos_w=motion.root_pos_w + np.array([0, 0, 0.2]),
+        root_quat_w=motion.root_quat_w,
+        joint_pos=motion.joint_pos,
+        joint_names=g1.joint_names,
+    )
     base = findings(g1_model, high, forward_kinematics(g1_model, high))
     assert base.penetration_max_m == {} and base.joint_limit_frames == {}
-    sunk = Motion(name="s", fps=50.0, root_pos_w=motion.root_pos_w - [0, 0, 0.05],
-                  root_quat_w=motion.root_quat_w, joint_pos=motion.joint_pos,
-                  joint_names=g1.joint_names)
+    sunk = Motion(
+        name="s",
+        fps=50.0,
+        root_pos_w=motion.root_pos_w - np.array([0, 0, 0.05]),
+        root_quat_w=motion.root_quat_w,
+        joint_pos=motion.joint_pos,
+        joint_names=g1.joint_names,
+    )
     kin = forward_kinematics(g1_model, sunk)
     low = findings(g1_model, sunk, kin)
     # Foot capsules of radius 1 cm: the lowest sits ~(foot z - 1 cm); 5 cm lower than standing.
     foot = g1_model.body_ids(("left_ankle_roll_link",))[0]
-    geoms = g1_model.collision_geom_ids[g1_model.model.geom_bodyid[g1_model.collision_geom_ids] == foot]
+    geoms = g1_model.collision_geom_ids[
+        g1_model.model.geom_bodyid[g1_model.collision_geom_ids] == foot
+    ]
     lowest = kin.geom_xpos[:, np.isin(g1_model.collision_geom_ids, geoms), 2].min() - 0.01
     assert low.penetration_max_m["left_ankle_roll_link"] == pytest.approx(-lowest, abs=2e-3)
     bent = motion.joint_pos.copy()
     knee = g1.joint_names.index("left_knee_joint")
     bent[10:15, knee] = 3.0  # the knee's upper limit is 2.8798 rad
-    over = Motion(name="o", fps=50.0, root_pos_w=motion.root_pos_w, root_quat_w=motion.root_quat_w,
-                  joint_pos=bent, joint_names=g1.joint_names)
+    over = Motion(
+        name="o",
+        fps=50.0,
+        root_pos_w=motion.root_pos_w,
+        root_quat_w=motion.root_quat_w,
+        joint_pos=bent,
+        joint_names=g1.joint_names,
+    )
     f = findings(g1_model, over, forward_kinematics(g1_model, over))
     assert f.joint_limit_frames == {"left_knee_joint": 5}
     assert f.joint_limit_max_rad["left_knee_joint"] == pytest.approx(3.0 - 2.8798)
 
 
 def test_corpus_round_trip_and_errors(tmp_path):
-    corpus = Corpus(root=tmp_path, robot="g1", clips=(
-        ClipEntry(name="a", motion="a.npz", num_frames=10, duration_s=0.18),
-        ClipEntry(name="b", motion="b.npz", num_frames=5, duration_s=0.08, terrain="b.json",
-                  label="stairs"),
-    ))
+    corpus = Corpus(
+        root=tmp_path,
+        robot="g1",
+        clips=(
+            ClipEntry(name="a", motion="a.npz", num_frames=10, duration_s=0.18),
+            ClipEntry(
+                name="b",
+                motion="b.npz",
+                num_frames=5,
+                duration_s=0.08,
+                terrain="b.json",
+                label="stairs",
+            ),
+        ),
+    )
     save_corpus(corpus, tmp_path / "manifest.json")
     back = load_corpus(tmp_path / "manifest.json")
     assert back == corpus and back.digest() == corpus.digest()

@@ -22,16 +22,24 @@ def mjlab_g1():
 
 
 def _mjlab_value(mjlab_g1, joint: str, attr: str) -> float:
-    hits = [getattr(a, attr) for a in mjlab_g1.G1_ARTICULATION.actuators
-            if any(re.fullmatch(p, joint) for p in a.target_names_expr)]
+    hits = [
+        getattr(a, attr)
+        for a in mjlab_g1.G1_ARTICULATION.actuators
+        if any(re.fullmatch(p, joint) for p in a.target_names_expr)
+    ]
     assert len(hits) == 1, joint
     return hits[0]
 
 
-@pytest.mark.parametrize("attr,ours", [("stiffness", "stiffness_nm_per_rad"),
-                                       ("damping", "damping_nms_per_rad"),
-                                       ("effort_limit", "effort_limit_nm"),
-                                       ("armature", "armature_kgm2")])
+@pytest.mark.parametrize(
+    "attr,ours",
+    [
+        ("stiffness", "stiffness_nm_per_rad"),
+        ("damping", "damping_nms_per_rad"),
+        ("effort_limit", "effort_limit_nm"),
+        ("armature", "armature_kgm2"),
+    ],
+)
 def test_motor_constants_match_mjlab(g1, mjlab_g1, attr, ours):
     expected = [_mjlab_value(mjlab_g1, j, attr) for j in g1.joint_names]
     # mjlab writes pi as 3.1415926535; we use math.pi, a 3e-11 relative difference.
@@ -39,8 +47,10 @@ def test_motor_constants_match_mjlab(g1, mjlab_g1, attr, ours):
 
 
 def test_action_scale_matches_mjlab(g1, mjlab_g1):
-    expected = [next(v for p, v in mjlab_g1.G1_ACTION_SCALE.items() if re.fullmatch(p, j))
-                for j in g1.joint_names]
+    expected = [
+        next(v for p, v in mjlab_g1.G1_ACTION_SCALE.items() if re.fullmatch(p, j))
+        for j in g1.joint_names
+    ]
     np.testing.assert_allclose(g1.action_scale, expected, rtol=1e-9)
     np.testing.assert_allclose(g1.action_scale, 0.25 * g1.effort_limit_nm / g1.stiffness_nm_per_rad)
 

@@ -14,9 +14,9 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from bwm.checkpoint import load_checkpoint
 from bwm.controller import Controller
 from bwm.filter import FilterCfg
-from bwm.checkpoint import load_checkpoint
 from bwm.train.factory import build_policy
 
 

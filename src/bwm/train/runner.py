@@ -15,8 +15,8 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from bwm.train import distributed as dist
 from bwm.checkpoint import code_version, load_checkpoint, save_checkpoint
+from bwm.train import distributed as dist
 from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
@@ -175,6 +175,15 @@ class Runner:
         terms = [i["reward_terms"] for i in seg.infos if "reward_terms" in i]
         for name in terms[0] if terms else ():
             out[f"reward/{name}"] = float(torch.stack([t[name] for t in terms]).float().mean())
+        # The tracking terms are those with an error (`info["errors"]`): their sum is the
+        # tracking reward, which exploration's action-rate penalty does not mask.
+        tracked = [
+            n
+            for n in (seg.infos[0].get("errors", {}) if seg.infos else {})
+            if n in (terms[0] if terms else {})
+        ]
+        if tracked:
+            out["reward/tracking"] = sum(out[f"reward/{n}"] for n in tracked)
         lengths = [
             i["episode_steps"][done]
             for i, done in zip(seg.infos, d["done"].unbind(1), strict=True)
