@@ -26,6 +26,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from bwm.atomic import atomic_write
 from bwm.controller import Mixture, control_step
 from bwm.filter import FilterCfg
 from bwm.model import BehaviorWorldModel, KVCache
@@ -141,30 +142,29 @@ def export_onnx(
     """Write the deployed step to `path` with `metadata` (JSON-encoded values) attached."""
     import onnx
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     step = DeployedStep(model.eval(), filter_cfg or FilterCfg()).eval()
     batch = torch.export.Dim("batch")
     shapes = {name: {0: batch} for name in INPUT_NAMES}
-    tmp = path.with_name(f".{path.name}.tmp")
-    with torch.no_grad():
-        torch.onnx.export(
-            step,
-            example_inputs(model, 2),
-            str(tmp),
-            input_names=list(INPUT_NAMES),
-            output_names=list(OUTPUT_NAMES),
-            dynamic_shapes=shapes,
-            dynamo=True,
-            external_data=False,
-        )
-    proto = onnx.load(str(tmp))
-    for key, value in metadata.items():
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = key, json.dumps(value)
-    onnx.save(proto, str(tmp))
-    tmp.replace(path)
-    return path
+
+    def write(tmp: Path) -> None:
+        with torch.no_grad():
+            torch.onnx.export(
+                step,
+                example_inputs(model, 2),
+                str(tmp),
+                input_names=list(INPUT_NAMES),
+                output_names=list(OUTPUT_NAMES),
+                dynamic_shapes=shapes,
+                dynamo=True,
+                external_data=False,
+            )
+        proto = onnx.load(str(tmp))
+        for key, value in metadata.items():
+            entry = proto.metadata_props.add()
+            entry.key, entry.value = key, json.dumps(value)
+        onnx.save(proto, str(tmp))
+
+    return atomic_write(path, write)
 
 
 def deployment_metadata(robot, model_cfg, filter_cfg: FilterCfg, control_hz: float = 50.0) -> dict:

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from bwm.atomic import atomic_write_text
 from bwm.errors import BwmInputError
 
 MANIFEST_VERSION = 1
@@ -121,8 +120,4 @@ def save_corpus(corpus: Corpus, path: str | Path) -> None:
         },
         indent=1,
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text + "\n")
-    os.replace(tmp, path)
+    atomic_write_text(path, text + "\n")

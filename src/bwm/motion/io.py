@@ -16,14 +16,13 @@ suffix and resamples to the requested rate. Writers write to a temporary name, t
 
 from __future__ import annotations
 
-import os
 import pickle
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from bwm.atomic import atomic_write
 from bwm.errors import BwmInputError
 from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
@@ -206,18 +205,6 @@ def read_motion(
     return motion if fps is None or motion.fps == fps else resample(motion, fps)
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def write_npz(path: str | Path, motion: Motion, rm: RobotModel) -> None:
     """Write bwm's NPZ: BeyondMimic's fields (from FK on `rm`) plus joint and body names."""
     kin = forward_kinematics(rm, motion)
@@ -235,13 +222,13 @@ def write_npz(path: str | Path, motion: Motion, rm: RobotModel) -> None:
     # The root is stored exactly (FK of a free joint may round its quaternion differently).
     arrays["body_pos_w"][:, 0] = motion.root_pos_w
     arrays["body_quat_w"][:, 0] = motion.root_quat_w
-    _atomic_write(Path(path), lambda p: np.savez(p, **arrays))
+    atomic_write(Path(path), lambda p: np.savez(p, **arrays))
 
 
 def write_csv(path: str | Path, motion: Motion) -> None:
     """Write the LAFAN1-G1 CSV (no header); the frame rate is not stored."""
     rows = np.concatenate([motion.root_pos_w, to_xyzw(motion.root_quat_w), motion.joint_pos], 1)
-    _atomic_write(Path(path), lambda p: np.savetxt(p, rows, delimiter=",", fmt="%.17g"))
+    atomic_write(Path(path), lambda p: np.savetxt(p, rows, delimiter=",", fmt="%.17g"))
 
 
 def write_pkl(path: str | Path, motion: Motion) -> None:
@@ -257,7 +244,7 @@ def write_pkl(path: str | Path, motion: Motion) -> None:
         with open(p, "wb") as f:
             pickle.dump(raw, f)
 
-    _atomic_write(Path(path), dump)
+    atomic_write(Path(path), dump)
 
 
 def write_motion(path: str | Path, motion: Motion, rm: RobotModel) -> None:

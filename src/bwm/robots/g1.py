@@ -195,6 +195,9 @@ def make_g1() -> Robot:
             "right_elbow_link",
             "pelvis",
             "torso_link",
+            # A seated G1 rests on its hip-roll capsules, 4-5 cm below the pelvis sphere.
+            "left_hip_roll_link",
+            "right_hip_roll_link",
         ),
         root_imu_site="imu_in_pelvis",
         torso_imu_site="imu_in_torso",

@@ -9,14 +9,13 @@ Terrain files are JSON:
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from bwm.atomic import atomic_write_text
 from bwm.errors import BwmInputError
 
 
@@ -116,12 +115,7 @@ def _v(x: np.ndarray) -> str:
 
 def save_terrain(terrain: Terrain, path: str | Path) -> None:
     """Write terrain JSON atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        json.dump(terrain.to_json(), f, indent=1)
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(terrain.to_json(), indent=1))
 
 
 def load_terrain(path: str | Path) -> Terrain:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import traceback
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -19,6 +18,7 @@ from functools import cache
 from multiprocessing import get_context
 from pathlib import Path
 
+from bwm.atomic import atomic_write_text
 from bwm.errors import BwmInputError
 from bwm.motion.corpus import Corpus, save_corpus
 from bwm.motion.io import read_motion
@@ -209,8 +209,4 @@ def mjcf_path(terrain_path: str | Path) -> Path:
 
 def write_text_atomic(text: str, path: Path) -> None:
     """Write text to `path` through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from bwm.atomic import atomic_write
 from bwm.motion.motion import Motion
 
 
@@ -55,11 +54,5 @@ def plot_annotation(motion: Motion, result, path: str | Path) -> None:
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=8)
     fig.suptitle(f"{motion.name}: {len(result.terrain.boxes)} boxes, label {result.label}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=90)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=90))
     plt.close(fig)
-    os.chmod(tmp, 0o644)  # mkstemp makes the file private; a picture is for sharing.
-    os.replace(tmp, path)

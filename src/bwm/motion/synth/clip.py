@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import pickle
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bwm.atomic import atomic_write_bytes
 from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.motion.synth import kinds
@@ -202,11 +202,7 @@ def make_clip(kind: str, seed: int, *, use_cache: bool = True) -> SynthClip:
             pass  # A truncated or stale cache entry is regenerated below.
     clip = generate(kind, seed)
     if use_cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(clip, f)
-        os.replace(tmp, path)
+        atomic_write_bytes(path, pickle.dumps(clip))
     return clip
 
 
