@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
@@ -76,22 +77,35 @@ def annotate(
     return 1 if any(o.status == "failed" for o in outcomes) else 0
 
 
-def annotate_samples(corpus: Corpus, out_dir: Path) -> str:
-    """Annotate the sample clips with pictures (for `bwm demo`); returns a printable summary.
+def annotate_samples(corpus: Corpus, out_dir: Path) -> tuple[str, Corpus]:
+    """Annotate the sample clips with pictures (for `bwm demo`).
 
-    Writes terrain JSON and PNGs under `out_dir`; the samples' manifest is not changed. Clips
-    whose corpus terrain is a mesh are also annotated with every contact link and their boxes
-    measured against the mesh per link, which shows model mismatches: the crawl clip was
-    retargeted on a G1 with shorter hands than this model's capsules, so its hands sink into
-    the ramp and the boxes under them sit low.
+    Writes terrain JSON and PNGs under `out_dir` and an annotated copy of the corpus manifest
+    (`out_dir/manifest.json`, motions referenced where they are); the samples' own manifest is
+    not changed. Clips whose corpus terrain is a mesh are also annotated with every contact
+    link and their boxes measured against the mesh per link, which shows model mismatches: the
+    crawl clip was retargeted on a G1 with shorter hands than this model's capsules, so its
+    hands sink into the ramp and the boxes under them sit low.
+
+    Returns:
+        A printable summary, and the annotated corpus.
     """
-    jobs = [_job(c.name, corpus.path(c.motion), Path(out_dir), True) for c in corpus.clips]
+    out_dir = Path(out_dir)
+    jobs = [_job(c.name, corpus.path(c.motion), out_dir, True) for c in corpus.clips]
     outcomes = run_jobs(jobs, AnnotateCfg(), progress=False)
     lines = [summary(outcomes)]
     for entry in corpus.clips:
         if entry.terrain and entry.terrain.endswith(".obj"):
             lines.append(mesh_check(corpus, entry))
-    return "\n".join(lines)
+    absolute = Corpus(
+        root=out_dir,
+        robot=corpus.robot,
+        clips=tuple(
+            replace(c, motion=str(corpus.path(c.motion)), terrain=None) for c in corpus.clips
+        ),
+    )
+    annotated = update_manifest(absolute, outcomes, out_dir / "manifest.json")
+    return "\n".join(lines), annotated
 
 
 def mesh_check(corpus: Corpus, entry) -> str:

@@ -1,20 +1,143 @@
-"""`bwm demo`: the whole pipeline on the embedded sample data, stage by stage."""
+"""`bwm demo`: the whole pipeline on real sample clips, stage by stage, on the CPU.
+
+1. motion: fetch and import the 21 real G1 clips, with their validation findings;
+2. terrain: annotate every clip (paper 3.3), write a picture per clip, check the crawl clip's
+   boxes against its ramp mesh; add procedural step, seat and stair clips with known terrain;
+3. train: a few PPO iterations of the BWM and of the MLP baseline (checkpoints kept);
+4. evaluate: the four splits in MuJoCo, a Table 3 for both checkpoints, and the R_safe sweep
+   plot of Figure 6.
+
+A demo shows the plumbing end to end in minutes; a few iterations do not make a tracker, so
+its Table 3 numbers are those of barely trained policies (see benchmarks/learn_check.py).
+"""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from bwm.cli.report import corpus_table
+from bwm.motion.corpus import ClipEntry, Corpus, save_corpus
 from bwm.motion.samples import fetch_samples
 
 
-def demo(root: Path | None = None) -> int:
-    """Fetch the real sample clips and print their summary.
+def _crop(corpus: Corpus, out: Path, max_s: float) -> Corpus:
+    """Flat clips cut to `max_s` seconds (terrain clips kept whole) so evaluation is quick."""
+    from bwm.motion.io import read_motion, write_npz
+    from bwm.robots import get_robot
+    from bwm.robots.model import RobotModel
+
+    rm = RobotModel.build(get_robot(corpus.robot))
+    clips = []
+    for c in corpus.clips:
+        if c.label not in (None, "flat") or c.duration_s <= max_s:
+            clips.append(c)
+            continue
+        motion = read_motion(corpus.path(c.motion), rm.robot.joint_names)
+        short = motion.slice(0, int(max_s * motion.fps) + 1)
+        path = out / "clips" / f"{c.name}.npz"
+        write_npz(path, short, rm)
+        clips.append(
+            replace(c, motion=str(path), num_frames=short.num_frames, duration_s=short.duration_s)
+        )
+    return replace(corpus, clips=tuple(clips))
+
+
+def _procedural(out: Path, per_kind: int) -> list[ClipEntry]:
+    """Step, seat and stair clips made by IK on the G1, with their true terrain."""
+    from bwm.motion.io import write_npz
+    from bwm.motion.synth import make_clips
+    from bwm.robots import get_robot
+    from bwm.robots.model import RobotModel
+    from bwm.terrain import save_terrain
+
+    rm = RobotModel.build(get_robot("g1"))
+    clips = []
+    for kind in ("step", "seat", "stairs"):
+        for sc in make_clips(kind, per_kind):
+            name = f"procedural_{kind}_{sc.seed}"
+            write_npz(out / "clips" / f"{name}.npz", sc.motion, rm)
+            save_terrain(sc.terrain, out / "clips" / f"{name}.terrain.json")
+            clips.append(
+                ClipEntry(
+                    name=name,
+                    motion=str(out / "clips" / f"{name}.npz"),
+                    num_frames=sc.motion.num_frames,
+                    duration_s=sc.motion.duration_s,
+                    terrain=str(out / "clips" / f"{name}.terrain.json"),
+                    label=sc.label,
+                    source=f"bwm.motion.synth {kind} seed {sc.seed}",
+                )
+            )
+    return clips
+
+
+def _train(corpus_path: Path, out: Path, iterations: int, num_envs: int) -> dict[str, Path]:
+    from bwm.model.config import bwm_cpu_small
+    from bwm.train.config import TrainCfg
+    from bwm.train.run import run_training
+
+    checkpoints = {}
+    for policy in ("bwm", "mlp"):
+        cfg = TrainCfg(
+            policy=policy,
+            num_envs=num_envs,
+            iterations=iterations,
+            corpus=corpus_path,
+            out_dir=out / policy,
+            save_interval=iterations,
+            model=bwm_cpu_small(),
+        )
+        runner, path = run_training(cfg)
+        last = runner.history[-1]
+        print(
+            f"{policy}: {runner.iteration} iterations, tracking reward "
+            f"{last.get('reward/tracking', float('nan')):.4f}, checkpoint {path}"
+        )
+        checkpoints[policy] = path
+    return checkpoints
+
+
+def demo(
+    out: Path = Path("runs/demo"),
+    root: Path | None = None,
+    iterations: int = 4,
+    num_envs: int = 16,
+    max_clip_s: float = 8.0,
+    procedural_per_kind: int = 2,
+) -> int:
+    """Run the pipeline on the real sample clips and print each stage's results.
 
     Args:
-        root: Cache folder (default: $BWM_CACHE or ~/.cache/bwm).
+        out: Folder for everything the demo writes (pictures, checkpoints, tables, plots).
+        root: Cache folder of the sample data (default: $BWM_CACHE or ~/.cache/bwm).
+        iterations: PPO iterations per policy.
+        num_envs: Environments per policy during training.
+        max_clip_s: Flat clips are cut to this length for training and evaluation.
+        procedural_per_kind: Procedural step, seat and stair clips each.
     """
+    from bwm.cli.annotate import annotate_samples
+    from bwm.cli.eval import run_eval, sweep_cmd
+    from bwm.eval.rollout import EvalCfg
+    from bwm.eval.splits import SPLITS, SplitCfg, build_splits
+
     print("== 1. motion: the real G1 sample clips")
-    corpus = fetch_samples(root)
-    print(corpus_table(corpus))
+    samples = fetch_samples(root)
+    print(corpus_table(samples))
+    print(f"\n== 2. terrain: annotating every clip (pictures in {out / 'terrain'})")
+    text, annotated = annotate_samples(samples, out / "terrain")
+    print(text)
+    corpus = _crop(annotated, out, max_clip_s)
+    corpus = replace(corpus, clips=corpus.clips + tuple(_procedural(out, procedural_per_kind)))
+    manifest = out / "corpus" / "manifest.json"
+    save_corpus(replace(corpus, root=manifest.parent), manifest)
+    print(f"demo corpus: {len(corpus.clips)} clips, {corpus.duration_s:.0f} s -> {manifest}")
+    split_dir = out / "splits"
+    build_splits(replace(corpus, root=manifest.parent), split_dir, SplitCfg(seed=0))
+    print(f"\n== 3. train: {iterations} iterations each on the training split, CPU")
+    ckpts = _train(split_dir / "train" / "manifest.json", out, iterations, num_envs)
+    print("\n== 4. evaluate: the four splits in MuJoCo (Table 3)")
+    run_eval([ckpts["bwm"], ckpts["mlp"]], split_dir, list(SPLITS), EvalCfg(), out / "eval")
+    print("\n== 5. the safety radius (Figure 6)")
+    sweep_cmd(ckpts["bwm"], split_dir=split_dir, radii="1,3,inf", out=out / "sweep")
     return 0

@@ -84,10 +84,11 @@ def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict
     cfg = cfg or SplitCfg()
     rm = RobotModel.build(get_robot(corpus.robot))
     clips = [_absolute(corpus, c) for c in corpus.clips]
-    flat = [c for c in clips if c.terrain is None and c.label in (None, "flat")]
+    # Annotation gives every clip a terrain file, empty for flat ground: the label decides.
+    flat = [c for c in clips if c.label in (None, "flat")]
     standard = _hold_out(flat, cfg) if flat else []
     held = {c.name for c in standard}
-    terrain = [c for c in clips if c.terrain is not None]
+    terrain = [c for c in clips if c.label not in (None, "flat") and c.terrain is not None]
     (out / "ood").mkdir(parents=True, exist_ok=True)
     splits = {
         "standard": Corpus(root=out / "standard", robot=corpus.robot, clips=tuple(standard)),
