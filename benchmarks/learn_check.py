@@ -42,6 +42,9 @@ def run(policy: str, minutes: float, args) -> dict:
         out_dir=Path(args.out) / policy,
         save_interval=10**6,
         progress=False,
+        model=dataclasses.replace(
+            MODEL_PRESETS[args.model](), init_action_log_std=args.init_log_std
+        ),
     )
     runner = build_runner(cfg, corpus=one_clip_corpus(args.clip))
     deadline = time.monotonic() + 60 * minutes
@@ -81,6 +84,9 @@ def main() -> None:
     p.add_argument("--clip", default="walk_forward_loop_002__A022")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--model", default="cpu-small", choices=sorted(MODEL_PRESETS))
+    # BeyondMimic starts at std 1 and trains for 30k iterations of 4096 envs; a CPU check has
+    # minutes, so exploration starts narrower (std 0.37 in action units, about 0.2 rad on legs).
+    p.add_argument("--init-log-std", type=float, default=-1.0)
     p.add_argument("--print-every", type=int, default=5)
     p.add_argument("--out", default="runs/learn_check")
     args = p.parse_args()

@@ -241,16 +241,24 @@ class Runner:
         return path
 
     def resume(self, path: Path) -> None:
-        """Continue the run saved in `path` exactly."""
+        """Continue the run saved in `path`.
+
+        Bit for bit when the environment can save its state (`state_dict`); otherwise the
+        weights, optimiser, learning rate and counters continue and every episode restarts.
+        """
         ck = load_checkpoint(path, self.device)
         self.policy.load_state_dict(ck["policy"])
         self.optimizer.load_state_dict(ck["optimizer"])
         self.lr, self.iteration, self.history = ck["lr"], ck["iteration"], ck["history"]
         self.generator.set_state(ck["generator"])
-        self.policy.load_rollout_state(ck["rollout_state"])
-        if ck["env"] is not None:
+        if ck["env"] is not None and hasattr(self.env, "load_state_dict"):
             self.env.load_state_dict(ck["env"])
-        self.obs = ck["obs"]
+            self.policy.load_rollout_state(ck["rollout_state"])
+            self.obs = ck["obs"]
+        else:
+            # The saved observation belongs to an environment state we cannot restore: start
+            # fresh episodes (their episode_start flags also reset the policy's history).
+            self.obs = as_obs_dict(self.env.reset())
         self.last_good = Path(path)
 
     def init_from(self, path: Path) -> None:
