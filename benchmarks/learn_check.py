@@ -17,7 +17,7 @@ from pathlib import Path
 from bwm.model.config import MODEL_PRESETS
 from bwm.motion.corpus import Corpus
 from bwm.motion.samples import fetch_samples
-from bwm.train.config import TrainCfg
+from bwm.train.config import PPOCfg, TrainCfg
 from bwm.train.run import build_runner
 
 
@@ -45,6 +45,9 @@ def run(policy: str, minutes: float, args) -> dict:
         model=dataclasses.replace(
             MODEL_PRESETS[args.model](), init_action_log_std=args.init_log_std
         ),
+        # Few environments make noisy minibatches: fewer, larger ones keep the KL-adapted step
+        # from being spent on noise.
+        ppo=dataclasses.replace(PPOCfg(), num_minibatches=args.num_minibatches),
     )
     runner = build_runner(cfg, corpus=one_clip_corpus(args.clip))
     deadline = time.monotonic() + 60 * minutes
@@ -87,6 +90,7 @@ def main() -> None:
     # BeyondMimic starts at std 1 and trains for 30k iterations of 4096 envs; a CPU check has
     # minutes, so exploration starts narrower (std 0.37 in action units, about 0.2 rad on legs).
     p.add_argument("--init-log-std", type=float, default=-1.0)
+    p.add_argument("--num-minibatches", type=int, default=1)
     p.add_argument("--print-every", type=int, default=5)
     p.add_argument("--out", default="runs/learn_check")
     args = p.parse_args()
