@@ -121,13 +121,14 @@ def demo(
     from bwm.eval.rollout import EvalCfg
     from bwm.eval.splits import SPLITS, SplitCfg, build_splits
 
+    out = out.resolve()
     print("== 1. motion: the real G1 sample clips")
     samples = fetch_samples(root)
     print(corpus_table(samples))
     print(f"\n== 2. terrain: annotating every clip (pictures in {out / 'terrain'})")
     text, annotated = annotate_samples(samples, out / "terrain")
     print(text)
-    corpus = _crop(annotated, out, max_clip_s)
+    corpus = _crop(annotated.absolute(), out, max_clip_s)
     corpus = replace(corpus, clips=corpus.clips + tuple(_procedural(out, procedural_per_kind)))
     manifest = out / "corpus" / "manifest.json"
     save_corpus(replace(corpus, root=manifest.parent), manifest)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from bwm.report import markdown_table
 
+SPLIT_NAMES = {"standard": "Standard", "terrain": "Terrain", "ood": "OOD", "fall": "Fall"}
+
 # Which metrics decide which split (paper 4.1 and Table 3).
 SPLIT_COLUMNS: dict[str, tuple[tuple[str, str], ...]] = {
     "standard": (("mpkpe_mm", "MPKPE"), ("root_vel_mm_s", "RootVel"), ("success", "SR")),

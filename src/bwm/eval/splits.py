@@ -12,7 +12,7 @@ the training manifest of what is left, and `splits.json` saying which split star
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -42,11 +42,6 @@ class SplitCfg:
     def __post_init__(self) -> None:
         if not 0 < self.standard_fraction < 1:
             raise ValueError("standard_fraction must be in (0, 1)")
-
-
-def _absolute(corpus: Corpus, clip: ClipEntry) -> ClipEntry:
-    terrain = None if clip.terrain is None else str(corpus.path(clip.terrain))
-    return replace(clip, motion=str(corpus.path(clip.motion)), terrain=terrain)
 
 
 def _hold_out(flat: list[ClipEntry], cfg: SplitCfg) -> list[ClipEntry]:
@@ -83,7 +78,7 @@ def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict
     """Write the four split manifests, the training manifest and `splits.json` under `out`."""
     cfg = cfg or SplitCfg()
     rm = RobotModel.build(get_robot(corpus.robot))
-    clips = [_absolute(corpus, c) for c in corpus.clips]
+    clips = list(corpus.absolute().clips)
     # Annotation gives every clip a terrain file, empty for flat ground: the label decides.
     flat = [c for c in clips if c.label in (None, "flat")]
     standard = _hold_out(flat, cfg) if flat else []

@@ -81,6 +81,15 @@ class Corpus:
             clips.append(entry)
         return replace(self, clips=tuple(clips))
 
+    def absolute(self) -> Corpus:
+        """A copy whose motion and terrain paths are absolute (safe to save anywhere)."""
+
+        def fix(p: str | None) -> str | None:
+            return None if p is None else str(self.path(p).resolve())
+
+        clips = tuple(replace(c, motion=fix(c.motion), terrain=fix(c.terrain)) for c in self.clips)
+        return replace(self, root=self.root.resolve(), clips=clips)
+
     @property
     def duration_s(self) -> float:
         """Total length of all clips."""
