@@ -135,7 +135,9 @@ def evaluate(checkpoint: Path, corpus: Corpus, fallen: bool, cfg: EvalCfg) -> li
     by_length = sorted(corpus.clips, key=lambda c: -c.num_frames)
     workers = max(1, min(cfg.workers, math.ceil(len(by_length) / cfg.batch_envs)))
     chunks = [[c.name for c in by_length[w::workers]] for w in range(workers)]
-    args = [(checkpoint, corpus, ch, fallen, cfg, 1 if workers > 1 else 2) for ch in chunks]
+    # One torch thread per worker: the batched policy step on a few envs is latency-bound and
+    # a second thread only contends with the simulator (measured: 5x slower with 2).
+    args = [(checkpoint, corpus, ch, fallen, cfg, 1) for ch in chunks]
     if workers == 1:
         return _evaluate_chunk(args[0])
     # spawn, not fork: a forked child inherits torch's OpenMP pool mid-state and can hang.
