@@ -95,9 +95,9 @@ class TrainCfg:
     num_threads: int = 2
     """Torch threads of the update (and simulator threads) on the CPU."""
     rollout_torch_threads: int = 1
-    """Torch threads while collecting: the policy step is small, and a second torch thread
-    competes with the simulator's pool (measured: the environment at 44% of bare stepping with
-    2 torch threads, 61% with 1)."""
+    """Torch threads inside the environment's step while collecting (the policy step uses
+    num_threads): its tensors are small, and a second torch thread competes with the
+    simulator's pool (measured: the environment at 44% of bare stepping with 2, 61% with 1)."""
     progress: bool = True
     """Show a progress bar."""
     ppo: PPOCfg = field(default_factory=PPOCfg)

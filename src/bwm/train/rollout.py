@@ -45,14 +45,27 @@ def _obs(obs: dict[str, Tensor]) -> dict[str, Tensor]:
 
 
 def collect(
-    env, policy, obs: dict[str, Tensor], steps: int, generator: torch.Generator
+    env,
+    policy,
+    obs: dict[str, Tensor],
+    steps: int,
+    generator: torch.Generator,
+    threads: tuple[int, int] | None = None,
 ) -> tuple[Segment, dict[str, Tensor]]:
-    """Step `env` for `steps` control steps with `policy`; return the segment and the last obs."""
+    """Step `env` for `steps` control steps with `policy`; return the segment and the last obs.
+
+    `threads` = (policy, environment) torch threads on the CPU: the policy's matmuls gain from
+    a second thread, the environment's small tensor ops lose from it.
+    """
     prefix = policy.prefix()
     rows: list[dict[str, Tensor]] = []
     infos = []
     for _ in range(steps):
+        if threads is not None:
+            torch.set_num_threads(threads[0])
         act = policy.act(obs, generator)
+        if threads is not None:
+            torch.set_num_threads(threads[1])
         next_obs, reward, done, info = env.step(act.action)
         next_obs = as_obs_dict(next_obs)
         row = _obs(obs)

@@ -126,9 +126,15 @@ class Runner:
 
     def collect(self) -> Segment:
         """One rollout segment from the current observation (one torch thread on the CPU)."""
-        self._threads(self.cfg.rollout_torch_threads)
+        cpu = self.device.type == "cpu"
+        threads = (self.cfg.num_threads, self.cfg.rollout_torch_threads) if cpu else None
         seg, self.obs = collect(
-            self.env, self.policy, self.obs, self.cfg.ppo.num_steps_per_env, self.generator
+            self.env,
+            self.policy,
+            self.obs,
+            self.cfg.ppo.num_steps_per_env,
+            self.generator,
+            threads,
         )
         _check_finite(
             {k: seg.data[k] for k in ("reward", "value", "state", "window")},
