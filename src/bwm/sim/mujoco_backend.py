@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 import torch
 
-from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, scene_info
+from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, StateViews, scene_info
 from bwm.sim.scene import SceneModel
 
 
@@ -32,7 +32,7 @@ def box_bounds(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.norm(half_extents, axis=-1), half_extents
 
 
-class MujocoSim:
+class MujocoSim(StateViews):
     """`Sim` on MuJoCo C; tensors live on the CPU (moved to `device` if another is asked)."""
 
     def __init__(
@@ -177,46 +177,6 @@ class MujocoSim:
         """`mj_setConst` per model (it poses the data at qpos0: call before `set_state`)."""
         for m, d in zip(self.models, self.datas, strict=True):
             mujoco.mj_setConst(m, d)
-
-    @property
-    def qpos(self) -> torch.Tensor:
-        """(num_envs, nq)."""
-        return self._get("qpos")
-
-    @property
-    def qvel(self) -> torch.Tensor:
-        """(num_envs, nv)."""
-        return self._get("qvel")
-
-    @property
-    def xpos(self) -> torch.Tensor:
-        """(num_envs, nbody, 3)."""
-        return self._get("xpos")
-
-    @property
-    def xquat(self) -> torch.Tensor:
-        """(num_envs, nbody, 4) wxyz."""
-        return self._get("xquat")
-
-    @property
-    def xmat(self) -> torch.Tensor:
-        """(num_envs, nbody, 3, 3)."""
-        return self._get("xmat").reshape(self.num_envs, -1, 3, 3)
-
-    @property
-    def cvel(self) -> torch.Tensor:
-        """(num_envs, nbody, 6)."""
-        return self._get("cvel")
-
-    @property
-    def subtree_com(self) -> torch.Tensor:
-        """(num_envs, nbody, 3)."""
-        return self._get("subtree_com")
-
-    @property
-    def sensordata(self) -> torch.Tensor:
-        """(num_envs, nsensordata)."""
-        return self._get("sensordata")
 
     def _get(self, name: str) -> torch.Tensor:
         # Copies, so a caller may keep a tensor across steps (the buffers are overwritten).

@@ -15,6 +15,7 @@ world orientation, about `subtree_com` of the body's tree root.
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -183,3 +184,57 @@ def scene_info(scene) -> SceneInfo:
         timestep_s=scene.cfg.timestep_s,
         decimation=scene.cfg.decimation,
     )
+
+
+class StateViews(abc.ABC):
+    """The state getters both backends share.
+
+    A backend supplies `num_envs` and `_get(name)`: MjData field `name` of every env as a
+    torch tensor with leading shape (num_envs,).
+    """
+
+    num_envs: int
+
+    @abc.abstractmethod
+    def _get(self, name: str) -> torch.Tensor:
+        """Field `name` of all envs; each backend reads its own data layout."""
+
+    @property
+    def qpos(self) -> torch.Tensor:
+        """(num_envs, nq)."""
+        return self._get("qpos")
+
+    @property
+    def qvel(self) -> torch.Tensor:
+        """(num_envs, nv)."""
+        return self._get("qvel")
+
+    @property
+    def xpos(self) -> torch.Tensor:
+        """(num_envs, nbody, 3)."""
+        return self._get("xpos")
+
+    @property
+    def xquat(self) -> torch.Tensor:
+        """(num_envs, nbody, 4) wxyz."""
+        return self._get("xquat")
+
+    @property
+    def xmat(self) -> torch.Tensor:
+        """(num_envs, nbody, 3, 3)."""
+        return self._get("xmat").reshape(self.num_envs, -1, 3, 3)
+
+    @property
+    def cvel(self) -> torch.Tensor:
+        """(num_envs, nbody, 6) rotation then translation, at the subtree COM."""
+        return self._get("cvel")
+
+    @property
+    def subtree_com(self) -> torch.Tensor:
+        """(num_envs, nbody, 3)."""
+        return self._get("subtree_com")
+
+    @property
+    def sensordata(self) -> torch.Tensor:
+        """(num_envs, nsensordata)."""
+        return self._get("sensordata")

@@ -21,13 +21,13 @@ import torch
 import warp as wp
 from mjlab.sim.sim import MujocoCfg, Simulation, SimulationCfg
 
-from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, scene_info
+from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, StateViews, scene_info
 from bwm.sim.scene import SceneModel
 
 _EXPANDED = ("geom_size", "geom_rbound", "geom_aabb", *MODEL_FIELDS)
 
 
-class WarpSim:
+class WarpSim(StateViews):
     """`Sim` on MuJoCo Warp; tensors live on `device` ("cpu" or "cuda:N")."""
 
     def __init__(self, scene: SceneModel, num_envs: int, *, device: str = "cuda:0") -> None:
@@ -174,46 +174,6 @@ class WarpSim:
         with wp.ScopedDevice(self._wp_device):
             mjwarp.set_const(self._sim.wp_model, self._sim.wp_data)
         self._sync_out()
-
-    @property
-    def qpos(self) -> torch.Tensor:
-        """(num_envs, nq)."""
-        return self._get("qpos")
-
-    @property
-    def qvel(self) -> torch.Tensor:
-        """(num_envs, nv)."""
-        return self._get("qvel")
-
-    @property
-    def xpos(self) -> torch.Tensor:
-        """(num_envs, nbody, 3)."""
-        return self._get("xpos")
-
-    @property
-    def xquat(self) -> torch.Tensor:
-        """(num_envs, nbody, 4) wxyz."""
-        return self._get("xquat")
-
-    @property
-    def xmat(self) -> torch.Tensor:
-        """(num_envs, nbody, 3, 3)."""
-        return self._get("xmat")
-
-    @property
-    def cvel(self) -> torch.Tensor:
-        """(num_envs, nbody, 6)."""
-        return self._get("cvel")
-
-    @property
-    def subtree_com(self) -> torch.Tensor:
-        """(num_envs, nbody, 3)."""
-        return self._get("subtree_com")
-
-    @property
-    def sensordata(self) -> torch.Tensor:
-        """(num_envs, nsensordata)."""
-        return self._get("sensordata")
 
     def _get(self, name: str) -> torch.Tensor:
         # A copy, so callers may keep it across steps (the device arrays are updated in place).
