@@ -117,3 +117,20 @@ def test_checkpoints_of_both_policies_evaluate(still_corpus, tmp_path):
         tmp_path / "mlp" / "latest.pt", still_corpus, True, EvalCfg(workers=2, batch_envs=1)
     )
     assert len(mlp) == 2 and all("MLP" in r["policy"] for r in mlp)
+
+
+def test_ray_backend_says_how_to_install_it(still_corpus, tmp_path, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray":
+            raise ImportError("no ray")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    from bwm.errors import BwmInputError
+
+    with pytest.raises(BwmInputError, match=r"pip install 'bwm\[ray\]'"):
+        evaluate(tmp_path / "x.pt", still_corpus, False, EvalCfg(backend="ray"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Literal
 
 from bwm.errors import BwmInputError
 from bwm.eval.report import summarize, sweep_plot, table3, write_rows
@@ -68,6 +69,7 @@ def eval_cmd(
     r_safe: float = 3.0,
     workers: int = 2,
     out: Path = Path("runs/eval"),
+    backend: Literal["local", "ray"] = "local",
 ) -> int:
     """Score checkpoints on the splits of `bwm eval build-splits`, in MuJoCo on the CPU.
 
@@ -76,12 +78,12 @@ def eval_cmd(
         split_dir: Folder written by `bwm eval build-splits`.
         splits: Comma-separated subset of standard, terrain, ood, fall.
         r_safe: Filter radius of BWM checkpoints (inf: filter off).
-        workers: Processes.
+        workers: Processes (or Ray tasks).
         out: Folder for the per-clip CSV and JSON.
+        backend: A local process pool, or Ray (`RAY_ADDRESS` names a cluster).
     """
-    run_eval(
-        checkpoints, split_dir, _parse_splits(splits), EvalCfg(r_safe=r_safe, workers=workers), out
-    )
+    cfg = EvalCfg(r_safe=r_safe, workers=workers, backend=backend)
+    run_eval(checkpoints, split_dir, _parse_splits(splits), cfg, out)
     return 0
 
 

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import torch
 
+from bwm.errors import BwmInputError
 from bwm.eval import metrics as mt
 from bwm.motion.corpus import Corpus
 
@@ -37,6 +40,9 @@ class EvalCfg:
     """Fall split: tracking needed at the end of a clip to count as recovered."""
     seed: int = 0
     """Seed of the fallen poses."""
+    backend: Literal["local", "ray"] = "local"
+    """A local process pool, or the same chunks as Ray tasks (`RAY_ADDRESS` names a cluster;
+    local Ray when unset; needs the `ray` extra)."""
 
     def __post_init__(self) -> None:
         if self.batch_envs < 1 or self.workers < 1:
@@ -138,8 +144,24 @@ def evaluate(checkpoint: Path, corpus: Corpus, fallen: bool, cfg: EvalCfg) -> li
     # One torch thread per worker: the batched policy step on a few envs is latency-bound and
     # a second thread only contends with the simulator (measured: 5x slower with 2).
     args = [(checkpoint, corpus, ch, fallen, cfg, 1) for ch in chunks]
+    if cfg.backend == "ray":
+        return _on_ray(args, workers)
     if workers == 1:
         return _evaluate_chunk(args[0])
     # spawn, not fork: a forked child inherits torch's OpenMP pool mid-state and can hang.
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         return [row for rows in pool.map(_evaluate_chunk, args) for row in rows]
+
+
+def _on_ray(args: list[tuple], workers: int) -> list[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise BwmInputError(
+            "--backend ray", "Ray is not installed", "pip install 'bwm[ray]'"
+        ) from None
+    if not ray.is_initialized():
+        cluster = os.environ.get("RAY_ADDRESS")
+        ray.init(address=cluster, include_dashboard=False, num_cpus=None if cluster else workers)
+    remote = ray.remote(num_cpus=1)(_evaluate_chunk)
+    return [row for rows in ray.get([remote.remote(a) for a in args]) for row in rows]
