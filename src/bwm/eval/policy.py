@@ -43,7 +43,7 @@ class EvalPolicy:
         """(action (B, 29), filter fired (B,), M^2 (B,)) for the observation."""
         if self.controller is None:
             d = {"window": obs.window, "state": obs.state, "prev_action": obs.prev_action}
-            mean = self.module._mean(d)
+            mean = self.module.action_mean(d)
             zeros = torch.zeros(mean.shape[0])
             return mean, zeros.bool(), zeros
         self.controller.reset(obs.episode_start)

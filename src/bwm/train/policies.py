@@ -170,7 +170,8 @@ class MLPActorCritic(nn.Module):
             self.actor[-1].weight.mul_(0.01)
             self.actor[-1].bias.zero_()
 
-    def _mean(self, obs: dict[str, Tensor]) -> Tensor:
+    def action_mean(self, obs: dict[str, Tensor]) -> Tensor:
+        """Deterministic action from the current reference frame, state and last action."""
         # Only the first frame of the window: the current reference, as BeyondMimic observes it.
         x = torch.cat([obs["window"][..., : self.frame_dim], obs["state"], obs["prev_action"]], -1)
         return self.actor(x)
@@ -182,7 +183,7 @@ class MLPActorCritic(nn.Module):
     @torch.no_grad()
     def act(self, obs: dict[str, Tensor], generator: torch.Generator) -> Act:
         """One rollout step."""
-        mean = self._mean(obs)
+        mean = self.action_mean(obs)
         log_std = self.log_std.expand_as(mean)
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         action = mean + log_std.exp() * noise
@@ -197,7 +198,7 @@ class MLPActorCritic(nn.Module):
 
     def evaluate(self, seg: dict[str, Tensor], prefix: None) -> Evaluation:
         """Recompute a segment (B, T, ...)."""
-        mean = self._mean(seg)
+        mean = self.action_mean(seg)
         log_std = self.log_std.expand_as(mean)
         return Evaluation(
             action_log_prob(seg["action"], mean, log_std),
