@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from functools import cache
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 
 from bwm.atomic import atomic_write_text
@@ -119,12 +119,36 @@ def _local(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
     if workers <= 1:
         yield from (annotate_clip(j, cfg, robot) for j in jobs)
         return
-    ctx = get_context("spawn")
     with ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_robot_model, initargs=(robot,)
+        workers, mp_context=_pool_context(), initializer=_robot_model, initargs=(robot,)
     ) as pool:
-        futures = [pool.submit(annotate_clip, j, cfg, robot) for j in jobs]
+        futures = [pool.submit(annotate_clip, j, cfg, robot) for j in longest_first(jobs)]
         yield from (f.result() for f in as_completed(futures))
+
+
+def _pool_context():
+    """A fork server that has imported the pipeline once, where the platform has one.
+
+    Spawned workers import NumPy, SciPy, scikit-learn, MuJoCo and bwm each (about 1.3 s of
+    CPU per worker, as long as annotating a few clips); forks of the server start at once.
+    The server is a fresh interpreter, so nothing of the caller (torch's OpenMP pool, a
+    progress-bar thread) is forked.
+    """
+    if "forkserver" not in get_all_start_methods():
+        return get_context("spawn")
+    ctx = get_context("forkserver")
+    ctx.set_forkserver_preload(["bwm.terrain.corpus_run"])
+    return ctx
+
+
+def longest_first(jobs: list[ClipJob]) -> list[ClipJob]:
+    """Jobs by decreasing motion file size, so a long clip does not run alone at the end."""
+
+    def size(job: ClipJob) -> int:
+        path = Path(job.motion_path)
+        return path.stat().st_size if path.is_file() else 0
+
+    return sorted(jobs, key=size, reverse=True)
 
 
 def _ray(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
@@ -141,7 +165,7 @@ def _ray(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
             num_cpus=None if os.environ.get("RAY_ADDRESS") else workers,
         )
     remote = ray.remote(num_cpus=1)(annotate_clip)
-    pending = [remote.remote(j, cfg, robot) for j in jobs]
+    pending = [remote.remote(j, cfg, robot) for j in longest_first(jobs)]
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
         yield ray.get(done[0])

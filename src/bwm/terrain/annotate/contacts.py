@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bwm.terrain.annotate.config import AnnotateCfg
-from bwm.terrain.annotate.replay import dot3
+from bwm.terrain.annotate.geometry import dot3
 
 
 @dataclass(frozen=True)
@@ -44,15 +44,21 @@ def contact_signals(
 
 def _window_count(flags: np.ndarray, window: int) -> np.ndarray:
     """Number of True flags in the `window` frames before each frame, shape (T, N)."""
-    c = np.concatenate([np.zeros((1, flags.shape[1])), np.cumsum(flags, axis=0)])
-    t = np.arange(flags.shape[0])
-    return c[t] - c[np.maximum(t - window, 0)]
+    t = flags.shape[0]
+    c = np.zeros((t + 1, flags.shape[1]), np.int32)
+    # c[t] counts frames [0, t). Row by row: a cumsum down axis 0 is five times slower.
+    rows = flags.view(np.uint8)
+    for i in range(t):
+        np.add(c[i], rows[i], out=c[i + 1])
+    out = c[:t].copy()
+    out[window:] -= c[: max(t - window, 0)]
+    return out
 
 
 def run_state_machine(
     pos: np.ndarray, can_start: np.ndarray, sliding: np.ndarray, drift_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Contact intervals of every sample: (sample, start, end) arrays.
+    """Contact intervals of every sample: (sample, start, end) arrays, ordered by end.
 
     Args:
         pos: Positions, shape (T, N, 3).
@@ -60,6 +66,15 @@ def run_state_machine(
         sliding: Frames where a running contact slides, shape (T, N).
         drift_m: Distance from the start position that ends a contact.
     """
+    # A sample that can never start a contact has none; the frame loop skips it.
+    cols = np.flatnonzero(can_start.any(axis=0))
+    sample, start, end = _state_machine(pos[:, cols], can_start[:, cols], sliding[:, cols], drift_m)
+    return cols[sample], start, end
+
+
+def _state_machine(
+    pos: np.ndarray, can_start: np.ndarray, sliding: np.ndarray, drift_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t_len, n = can_start.shape
     active, start = np.zeros(n, bool), np.zeros(n, int)
     anchor = np.zeros((n, 3))
@@ -104,15 +119,37 @@ def detect_contacts(
             to bear on a support below (`AnnotateCfg.vertical_band_m`); others are treated
             like deep samples.
     """
-    speed_n, speed_t, decel = contact_signals(vel, acc, normal)
-    slow = (speed_n < cfg.normal_speed_mps) & (speed_t < cfg.tangential_speed_mps)
-    signature = _window_count(decel > cfg.decel_mps2, cfg.decel_window_frames)
-    can_start = slow & (signature >= cfg.decel_min_frames)
-    leaving = speed_t > cfg.tangential_speed_mps
+    exposed = None
     if hull_depth is not None:
         exposed = hull_depth < cfg.hull_band_m
         if reachable is not None:
             exposed &= reachable
+    return contacts_from_signals(pos, normal, contact_signals(vel, acc, normal), cfg, exposed)
+
+
+def contacts_from_signals(
+    pos: np.ndarray,
+    normal: np.ndarray,
+    signals: tuple[np.ndarray, np.ndarray, np.ndarray],
+    cfg: AnnotateCfg,
+    exposed: np.ndarray | None = None,
+) -> Contacts:
+    """Contact events from the speeds `contact_signals` gives (`replay` computes them fused).
+
+    Args:
+        pos: Positions, shape (T, N, 3).
+        normal: Outward normals, shape (T, N, 3).
+        signals: Normal speed, tangential speed and normal deceleration, each (T, N).
+        cfg: Thresholds.
+        exposed: Optional (T, N) mask of samples that can touch (within the hull band and
+            reachable, see `detect_contacts`); others neither start nor keep a contact.
+    """
+    speed_n, speed_t, decel = signals
+    slow = (speed_n < cfg.normal_speed_mps) & (speed_t < cfg.tangential_speed_mps)
+    signature = _window_count(decel > cfg.decel_mps2, cfg.decel_window_frames)
+    can_start = slow & (signature >= cfg.decel_min_frames)
+    leaving = speed_t > cfg.tangential_speed_mps
+    if exposed is not None:
         can_start &= exposed
         leaving |= ~exposed
     sample, start, end = run_state_machine(pos, can_start, leaving, cfg.drift_m)
@@ -134,7 +171,8 @@ def deepest_points(
     point, outward = np.empty((len(sample), 3)), np.empty((len(sample), 3))
     for e, (n, s, t) in enumerate(zip(sample, start, end, strict=True)):
         track = pos[s:t, n]
-        k = s + int(np.argmax(track @ normal[s, n]))
+        # Contiguous, so the product is the same whatever the layout of `normal`.
+        k = s + int(np.argmax(track @ np.ascontiguousarray(normal[s, n])))
         point[e], outward[e] = pos[k, n], normal[k, n]
     outward /= np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-12)
     return point, outward

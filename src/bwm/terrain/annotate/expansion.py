@@ -10,11 +10,13 @@ from __future__ import annotations
 import numpy as np
 
 from bwm.terrain import Box
-from bwm.terrain.annotate.geometry import point_segment_distance, segment_box_distance
+from bwm.terrain.annotate.geometry import point_segment_distance, segment_box_cuts
 
 
 def _safe(a, b, r, center, rot, half, tol) -> bool:
-    return bool(len(r) == 0 or (segment_box_distance(a, b, center, rot, half) - r >= -tol).all())
+    return bool(
+        len(r) == 0 or not segment_box_cuts(a, b, r, center, rot, half, tol, any_only=True).any()
+    )
 
 
 def _bisect(ok, lo: float, hi: float, iters: int) -> float:
@@ -60,8 +62,7 @@ def expand_box(
     near = point_segment_distance(center, a, b) < radius + np.linalg.norm(big) + tolerance_m
     rr = np.broadcast_to(radius, near.shape)[near]
     big_center = center - 0.5 * max_drop_m * rot[:, 2]
-    clear = segment_box_distance(a[near], b[near], big_center, rot, big) - rr
-    hit = clear < -tolerance_m
+    hit = segment_box_cuts(a[near], b[near], rr, big_center, rot, big, tolerance_m)
     aa, bb, rr = a[near][hit], b[near][hit], rr[hit]
 
     def safe(c: np.ndarray, h: np.ndarray) -> bool:

@@ -43,6 +43,14 @@ def geom_segments(
     return geom_xpos - axis, geom_xpos + axis, m.geom_size[ids, 0].copy()
 
 
+def dot3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Dot products over a last axis of length 3, broadcasting (..., 3) to (...).
+
+    Written out because NumPy reductions over a length-3 axis are several times slower.
+    """
+    return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1] + x[..., 2] * y[..., 2]
+
+
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points to segments, broadcasting (..., 3) inputs to (...)."""
     ab = b - a
@@ -114,6 +122,76 @@ def segment_box_distance(
         )
     ends = np.minimum(f(np.zeros_like(lo)), f(np.ones_like(lo)))
     return np.minimum(np.minimum(f1, f2), ends)
+
+
+BOUND_EPS_M = 1e-9
+"""Rounding allowance of the bounds below (their own error is ~1e-15 m)."""
+
+
+def _box_sdf_local(q: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """`box_sdf` of points already in the box frame, centred, (..., 3) to (...)."""
+    q = np.abs(q) - half
+    return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+
+
+def segment_box_bounds(
+    a: np.ndarray, b: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cheap lower and upper bounds on the minimum of `segment_box_distance`, each (...).
+
+    Lower: the signed distance is at least max_i(|q_i| - h_i) in the box frame, and along
+    the segment each |q_i| is smallest at an end or zero where q_i changes sign. Upper: the
+    distance at a few points of the segment (ends, quarters, the point nearest the centre).
+    """
+    qa, qb = (a - center) @ rot, (b - center) @ rot
+    nearest = np.where(qa * qb <= 0.0, 0.0, np.minimum(np.abs(qa), np.abs(qb)))
+    lower = (nearest - half).max(axis=-1)
+    d = qb - qa
+    s_mid = np.clip(-np.sum(qa * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-18), 0, 1)
+    probes = [np.full(lower.shape, s) for s in (0.0, 0.25, 0.5, 0.75, 1.0)] + [s_mid]
+    upper = np.min([_box_sdf_local(qa + s[..., None] * d, half) for s in probes], axis=0)
+    return lower, upper
+
+
+def segment_box_cuts(
+    a: np.ndarray,
+    b: np.ndarray,
+    radius: np.ndarray,
+    center: np.ndarray,
+    rot: np.ndarray,
+    half: np.ndarray,
+    tolerance_m: float,
+    *,
+    any_only: bool = False,
+) -> np.ndarray:
+    """`segment_box_distance(a, b, ...) - radius < -tolerance_m`, the same mask, faster.
+
+    The golden-section value G of a segment lies between the true minimum (it is the
+    distance at some point) and the minimum plus |b - a| times the final bracket (the
+    distance is 1-Lipschitz); where `segment_box_bounds` settle the comparison it is not
+    searched, and the rest get exactly the search they had.
+
+    Args:
+        a: Segment starts, shape (K, 3).
+        b: Segment ends, shape (K, 3).
+        radius: Radii, broadcastable to (K,).
+        center: Box centre (3,).
+        rot: Box rotation (3, 3).
+        half: Box half extents (3,).
+        tolerance_m: Penetration counted as touching.
+        any_only: Only `mask.any()` is wanted: when a sure cut is found, the undecided
+            segments are not searched (the mask is then incomplete).
+    """
+    radius = np.broadcast_to(radius, a.shape[:-1])
+    lower, upper = segment_box_bounds(a, b, center, rot, half)
+    bracket = ((np.sqrt(5.0) - 1.0) / 2.0) ** GOLDEN_ITERS
+    slack = BOUND_EPS_M + 2.0 * bracket * np.linalg.norm(b - a, axis=-1)
+    cuts = upper - radius < -tolerance_m - slack
+    open_ = ~cuts & (lower - radius < -tolerance_m + BOUND_EPS_M)
+    if open_.any() and not (any_only and cuts.any()):
+        exact = segment_box_distance(a[open_], b[open_], center, rot, half)
+        cuts[open_] = exact - radius[open_] < -tolerance_m
+    return cuts
 
 
 def robot_box_clearance(

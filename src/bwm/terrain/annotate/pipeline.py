@@ -7,20 +7,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.robots.model import RobotModel
 from bwm.terrain import Terrain
 from bwm.terrain.annotate.candidates import candidate_mask, voxel_dedup
 from bwm.terrain.annotate.clustering import cluster_points
 from bwm.terrain.annotate.config import AnnotateCfg
-from bwm.terrain.annotate.contacts import detect_contacts
+from bwm.terrain.annotate.contacts import contacts_from_signals
 from bwm.terrain.annotate.expansion import expand_box
 from bwm.terrain.annotate.fitting import fit_cluster
 from bwm.terrain.annotate.geometry import geom_segments
 from bwm.terrain.annotate.labels import terrain_label
 from bwm.terrain.annotate.penetration import penetration_keep
-from bwm.terrain.annotate.replay import replay
+from bwm.terrain.annotate.replay import geom_poses, replay
 from bwm.terrain.annotate.sampling import sample_links
 
 
@@ -54,15 +53,22 @@ class _Clock:
 
 def _candidates(rm, motion, cfg, links, clock):
     samples = sample_links(rm, links, cfg.sample_spacing_m)
-    kin = forward_kinematics(rm, motion)
-    segments = geom_segments(rm, kin.geom_xpos, kin.geom_xmat)
-    tracks = replay(samples, kin, segments, motion.fps, cfg.savgol_window_s, cfg.savgol_order)
+    poses = geom_poses(rm, motion)
+    segments = geom_segments(rm, *poses)
+    tracks = replay(
+        samples,
+        poses,
+        segments,
+        motion.fps,
+        cfg.savgol_window_s,
+        cfg.savgol_order,
+        cfg.hull_band_m,
+    )
     clock.lap("replay")
     exempt = np.isin(np.array(links)[samples.link], cfg.vertical_band_exempt)
     reachable = exempt | (tracks.height < cfg.vertical_band_m)
-    con = detect_contacts(
-        tracks.pos, tracks.vel, tracks.acc, tracks.normal, cfg, tracks.hull_depth, reachable
-    )
+    signals = (tracks.speed_n, tracks.speed_t, tracks.decel)
+    con = contacts_from_signals(tracks.pos, tracks.normal, signals, cfg, tracks.exposed & reachable)
     clock.lap("contacts")
     link = samples.link[con.sample]
     is_foot = np.isin(np.array(links)[link], rm.robot.foot_bodies)
