@@ -19,6 +19,7 @@ start of the next step.
 from __future__ import annotations
 
 import enum
+import gc
 import math
 import threading
 import time
@@ -314,6 +315,20 @@ class LiveLoop:
     def run(self) -> LoopReport:
         """Step until STOPPED, `stop()` or `max_duration_s`; returns the report."""
         period, cfg = self.cfg.period_s, self.cfg
+        # The cyclic garbage collector can pause for milliseconds at any allocation; the loop
+        # allocates little per step, so it runs with collection off and collects once at exit.
+        gc.collect()
+        gc.freeze()
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._run(period, cfg)
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+            gc.unfreeze()
+
+    def _run(self, period: float, cfg: LoopCfg) -> LoopReport:
         self._t0 = time.perf_counter()
         tick = self._t0
         while self.mode is not LoopMode.STOPPED and not self._stop.is_set():
