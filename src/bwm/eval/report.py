@@ -35,7 +35,7 @@ def table3(results: dict[str, dict[str, list[dict]]]) -> str:
     """Markdown table: one row per policy, the deciding metrics of each split evaluated."""
     splits = [s for s in SPLIT_COLUMNS if any(s in r for r in results.values())]
     header = ["policy"] + [
-        f"{s.capitalize()} {label}" for s in splits for _, label in SPLIT_COLUMNS[s]
+        f"{SPLIT_NAMES[s]} {label}" for s in splits for _, label in SPLIT_COLUMNS[s]
     ]
     rows = []
     for policy, per_split in results.items():
