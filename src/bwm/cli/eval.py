@@ -11,6 +11,7 @@ from bwm.errors import BwmInputError
 from bwm.eval.report import summarize, sweep_plot, table3, write_rows
 from bwm.eval.rollout import EvalCfg, evaluate
 from bwm.eval.splits import SPLITS, SplitCfg, build_splits, load_split
+from bwm.filter import R_SAFE
 from bwm.motion.corpus import load_corpus
 
 
@@ -66,7 +67,7 @@ def eval_cmd(
     /,
     split_dir: Path,
     splits: str = "standard,terrain,ood,fall",
-    r_safe: float = 3.0,
+    r_safe: float = R_SAFE,
     workers: int = 2,
     out: Path = Path("runs/eval"),
     backend: Literal["local", "ray"] = "local",

@@ -6,11 +6,11 @@ from pathlib import Path
 
 from bwm.deploy.checkpoint import load_bwm
 from bwm.deploy.export import deployment_metadata, export_onnx
-from bwm.filter import FilterCfg
+from bwm.filter import R_SAFE, FilterCfg
 from bwm.robots import get_robot
 
 
-def export(checkpoint: Path, /, onnx: Path, r_safe: float = 3.0, robot: str = "g1") -> int:
+def export(checkpoint: Path, /, onnx: Path, r_safe: float = R_SAFE, robot: str = "g1") -> int:
     """Export a trained BWM's single deployed step (KV cache and mixture as explicit tensors).
 
     Args:

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from bwm.errors import BwmInputError
+from bwm.filter import R_SAFE
 
 
 def _pin(cpu: int | None, rt_priority: int | None) -> None:
@@ -91,7 +92,7 @@ def play(
     /,
     motion: Path,
     record: Path | None = None,
-    r_safe: float = 3.0,
+    r_safe: float = R_SAFE,
     terrain: Path | None = None,
     robot: str = "g1",
     duration_s: float | None = None,
@@ -161,7 +162,7 @@ def serve(
     port: int = 8765,
     viewer_port: int | None = 8080,
     host: str = "127.0.0.1",
-    r_safe: float = 3.0,
+    r_safe: float = R_SAFE,
     robot: str = "g1",
     duration_s: float | None = None,
     lookahead_frames: int = 10,

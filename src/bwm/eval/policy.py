@@ -16,7 +16,7 @@ from torch import Tensor
 
 from bwm.checkpoint import load_checkpoint
 from bwm.controller import Controller
-from bwm.filter import FilterCfg
+from bwm.filter import R_SAFE, FilterCfg
 from bwm.train.factory import build_policy
 
 
@@ -51,7 +51,7 @@ class EvalPolicy:
         return res.action, res.fired, res.m2
 
 
-def load_eval_policy(path: str | Path, num_envs: int, r_safe: float = 3.0) -> EvalPolicy:
+def load_eval_policy(path: str | Path, num_envs: int, r_safe: float = R_SAFE) -> EvalPolicy:
     """The policy in checkpoint `path` for `num_envs` environments."""
     ck = load_checkpoint(path)
     cfg = ck["train_cfg"]

@@ -21,6 +21,7 @@ import torch
 
 from bwm.errors import BwmInputError
 from bwm.eval import metrics as mt
+from bwm.filter import R_SAFE
 from bwm.motion.corpus import Corpus
 
 RECOVERY_HOLD_S = 2.0  # issue 7: Fall SR needs at least 2 s of tracking at the end
@@ -30,7 +31,7 @@ RECOVERY_HOLD_S = 2.0  # issue 7: Fall SR needs at least 2 s of tracking at the 
 class EvalCfg:
     """How a split is evaluated."""
 
-    r_safe: float = 3.0  # paper 4.1: GigaBrain-WBC-0.5 is evaluated at R_safe = 3
+    r_safe: float = R_SAFE  # paper 4.1: evaluated at the deployment radius
     """Safety radius of the BWM's filter (inf: filter off)."""
     batch_envs: int = 8
     """Clips rolled out together in one environment batch."""
