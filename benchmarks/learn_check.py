@@ -14,6 +14,8 @@ import dataclasses
 import time
 from pathlib import Path
 
+from bwm.env.config import EnvCfg
+from bwm.env.env import TrackingEnv
 from bwm.model.config import MODEL_PRESETS
 from bwm.motion.corpus import Corpus
 from bwm.motion.samples import fetch_samples
@@ -49,7 +51,14 @@ def run(policy: str, minutes: float, args) -> dict:
         # from being spent on noise.
         ppo=dataclasses.replace(PPOCfg(), num_minibatches=args.num_minibatches),
     )
-    runner = build_runner(cfg, corpus=one_clip_corpus(args.clip))
+    env_cfg = EnvCfg()
+    # Fallen starts run to the clip's end with gated rewards: a check of tracking leaves them
+    # out by default, or their rare, long episodes dominate the mean episode length.
+    env_cfg = dataclasses.replace(
+        env_cfg, fallen=dataclasses.replace(env_cfg.fallen, fraction=args.fallen_fraction)
+    )
+    env = TrackingEnv(env_cfg, one_clip_corpus(args.clip), cfg.num_envs, seed=cfg.seed)
+    runner = build_runner(cfg, env=env)
     deadline = time.monotonic() + 60 * minutes
     rewards, lengths = [], []
     while time.monotonic() < deadline and runner.iteration < args.max_iterations:
@@ -59,7 +68,9 @@ def run(policy: str, minutes: float, args) -> dict:
         if runner.iteration % args.print_every == 0:
             print(
                 f"{policy} it {runner.iteration:4d}  reward {rewards[-1]:.4f}  "
-                f"episode length {lengths[-1]:6.1f}  {stats['perf/iteration_s']:.1f} s/it",
+                f"episode length {lengths[-1]:6.1f}  value loss {stats['loss/value']:.4f}  "
+                f"kl {stats['ppo/kl']:.4f}  lr {stats['ppo/learning_rate']:.1e}  "
+                f"{stats['perf/iteration_s']:.1f} s/it",
                 flush=True,
             )
     runner.save(cfg.out_dir / "final.pt")
@@ -90,7 +101,8 @@ def main() -> None:
     # BeyondMimic starts at std 1 and trains for 30k iterations of 4096 envs; a CPU check has
     # minutes, so exploration starts narrower (std 0.37 in action units, about 0.2 rad on legs).
     p.add_argument("--init-log-std", type=float, default=-1.0)
-    p.add_argument("--num-minibatches", type=int, default=1)
+    p.add_argument("--num-minibatches", type=int, default=4)
+    p.add_argument("--fallen-fraction", type=float, default=0.0)
     p.add_argument("--print-every", type=int, default=5)
     p.add_argument("--out", default="runs/learn_check")
     args = p.parse_args()

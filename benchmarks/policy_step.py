@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import os
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
+import numpy as np
 import torch
 import tyro
 
@@ -66,8 +69,9 @@ def random_inputs(cfg: ModelCfg, batch: int, n: int) -> list[tuple[torch.Tensor,
     ]
 
 
-def bench_cached_step(model: BehaviorWorldModel, n: Counts) -> list[float]:
-    ctl = Controller(model, R_SAFE, 1)
+def bench_cached_step(model: BehaviorWorldModel, n: Counts, compile: bool = False) -> list[float]:
+    ctl = Controller(model, R_SAFE, 1, compile=compile)
+    ctl.warm_up()
     frames = random_inputs(model.cfg, 1, 64)
     return time_calls(lambda i: ctl.step(*frames[i % 64]), n.warmup, n.steps)
 
@@ -86,9 +90,11 @@ def bench_filter(model: BehaviorWorldModel, n: Counts) -> tuple[list[float], flo
     return samples, torch.cat(fired).float().mean().item()
 
 
-def recompute_step(model: BehaviorWorldModel) -> Callable[[int], object]:
+def recompute_step(model: BehaviorWorldModel, compile: bool) -> Callable[[int], object]:
     """The same step without a cache: recompute the whole 187-frame receptive field."""
     cfg = model.cfg
+    sequence = torch.compile(model.forward_sequence, dynamic=False) if compile else None
+    sequence = sequence or model.forward_sequence
     span = cfg.receptive_field
     gen = torch.Generator().manual_seed(1)
     hist = {
@@ -97,7 +103,7 @@ def recompute_step(model: BehaviorWorldModel) -> Callable[[int], object]:
         "z": torch.randn(1, span, cfg.latent_dim, generator=gen),
     }
     start = torch.zeros(1, span, dtype=torch.bool)
-    hist["g"] = model.forward_sequence(hist["s"], hist["a"], hist["z"], start)
+    hist["g"] = sequence(hist["s"], hist["a"], hist["z"], start)
     frames = random_inputs(cfg, 1, 64)
 
     def run(i: int) -> None:
@@ -108,15 +114,18 @@ def recompute_step(model: BehaviorWorldModel) -> Callable[[int], object]:
         hist["s"] = torch.cat((hist["s"][:, 1:], s[:, None]), dim=1)
         hist["a"] = torch.cat((hist["a"][:, 1:], g.action_mean[:, -1:]), dim=1)
         hist["z"] = torch.cat((hist["z"][:, 1:], z[:, None]), dim=1)
-        hist["g"] = model.forward_sequence(hist["s"], hist["a"], hist["z"], start)
+        hist["g"] = sequence(hist["s"], hist["a"], hist["z"], start)
 
     return run
 
 
-def bench_recompute_vs_cache(model: BehaviorWorldModel, n: Counts) -> tuple[list, list]:
+def bench_recompute_vs_cache(
+    model: BehaviorWorldModel, n: Counts, compile: bool = False
+) -> tuple[list, list]:
     """Alternate the two so that both see the same load on a shared host."""
-    recompute = recompute_step(model)
-    ctl = Controller(model, R_SAFE, 1)
+    recompute = recompute_step(model, compile)
+    ctl = Controller(model, R_SAFE, 1, compile=compile)
+    ctl.warm_up()
     frames = random_inputs(model.cfg, 1, 64)
     cached: list[float] = []
 
@@ -129,6 +138,107 @@ def bench_recompute_vs_cache(model: BehaviorWorldModel, n: Counts) -> tuple[list
     paired = time_calls(pair, min(n.warmup, 5), n.recompute_steps)
     cached = cached[-n.recompute_steps :]
     return [p - c for p, c in zip(paired, cached, strict=True)], cached
+
+
+def ort_session(path: Path):
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
+def onnx_cached_step(model: BehaviorWorldModel, tmp: Path) -> Callable[[int], object]:
+    """The exported graph (what a robot-side runtime runs), state fed back by the host."""
+    from bwm.deploy.export import INPUT_NAMES, OUTPUT_NAMES, example_inputs, export_onnx
+
+    session = ort_session(export_onnx(model, tmp / "step.onnx", {}))
+    feeds = dict(zip(INPUT_NAMES, (t.numpy() for t in example_inputs(model, 1)), strict=True))
+    feeds["r_safe"][:] = R_SAFE
+    frames = [(w.numpy(), s.numpy()) for w, s in random_inputs(model.cfg, 1, 64)]
+    carried = [name for name in INPUT_NAMES if f"new_{name}" in OUTPUT_NAMES]
+
+    def run(i: int) -> None:
+        feeds["window"], feeds["state"] = frames[i % 64]
+        out = dict(zip(OUTPUT_NAMES, session.run(None, feeds), strict=True))
+        feeds.update({name: out[f"new_{name}"] for name in carried})
+        feeds["prev_action"] = out["action"]
+        feeds["has_mixture"][:] = True
+        feeds["reset"][:] = False
+
+    return run
+
+
+class Recompute(torch.nn.Module):
+    """E, the filter and the whole 187-frame receptive field, as one graph (no cache)."""
+
+    def __init__(self, model: BehaviorWorldModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, window, s_hist, a_hist, z_hist, weights, mu, log_sigma):
+        z = retract(self.model.encode(window), weights, mu, log_sigma, R_SAFE).z
+        z_all = torch.cat((z_hist, z[:, None]), dim=1)
+        start = torch.zeros(s_hist.shape[:2], dtype=torch.bool)
+        g = self.model.forward_sequence(s_hist, a_hist, z_all, start)
+        return g.action_mean[:, -1], g.weights[:, -1], g.mu[:, -1], g.log_sigma[:, -1], z
+
+
+def onnx_recompute_step(model: BehaviorWorldModel, tmp: Path) -> Callable[[int], object]:
+    """The same step without a cache under ONNX Runtime; the host shifts the histories."""
+    cfg, span = model.cfg, model.cfg.receptive_field
+    gen = torch.Generator().manual_seed(1)
+    k, d = cfg.num_mixtures, cfg.latent_dim
+    example = (
+        torch.randn(1, cfg.window_dim, generator=gen),
+        torch.randn(1, span, cfg.state_dim, generator=gen),
+        torch.randn(1, span, cfg.action_dim, generator=gen),
+        torch.randn(1, span - 1, d, generator=gen),
+        torch.full((1, k), 1.0 / k),
+        torch.zeros(1, k, d),
+        torch.zeros(1, k, d),
+    )
+    with torch.no_grad():
+        torch.onnx.export(Recompute(model).eval(), example, str(tmp / "rec.onnx"), dynamo=True)
+    session = ort_session(tmp / "rec.onnx")
+    names = [i.name for i in session.get_inputs()]
+    hist = dict(zip(names, (t.numpy() for t in example), strict=True))
+    frames = [(w.numpy(), s.numpy()) for w, s in random_inputs(cfg, 1, 64)]
+
+    def run(i: int) -> None:
+        window, state = frames[i % 64]
+        hist[names[0]] = window
+        hist[names[1]] = np.concatenate((hist[names[1]][:, 1:], state[:, None]), axis=1)
+        action, w, m, ls, z = session.run(None, hist)
+        hist[names[2]] = np.concatenate((hist[names[2]][:, 1:], action[:, None]), axis=1)
+        hist[names[3]] = np.concatenate((hist[names[3]][:, 1:], z[:, None]), axis=1)
+        hist[names[4]], hist[names[5]], hist[names[6]] = w, m, ls
+
+    return run
+
+
+def bench_onnx(model: BehaviorWorldModel, n: Counts) -> tuple[list, list, list] | None:
+    """Cached step alone, then interleaved with the recompute (as for torch)."""
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        cached = onnx_cached_step(model, Path(tmp))
+        recompute = onnx_recompute_step(model, Path(tmp))
+    alone = time_calls(cached, n.warmup, n.steps)
+    paired_cached: list[float] = []
+
+    def pair(i: int) -> None:
+        t0 = time.perf_counter()
+        cached(i)
+        paired_cached.append(time.perf_counter() - t0)
+        recompute(i)
+
+    paired = time_calls(pair, min(n.warmup, 5), n.recompute_steps)
+    paired_cached = paired_cached[-n.recompute_steps :]
+    rec = [p - c for p, c in zip(paired, paired_cached, strict=True)]
+    return alone, rec, paired_cached
 
 
 def bench_throughput(model: BehaviorWorldModel, num_envs: int, n: Counts) -> float:
@@ -147,13 +257,24 @@ def report(figures: dict[str, float], quick: bool) -> None:
     print(f"load average before the run: {f['load']:.2f}; after: {load} (the host is shared)")
     rows = [
         ("deployed step, 1 env, KV cache", f["step_p50"], f["step_p99"], "p99 < 5 ms"),
+        ("  the same, torch.compile", f["cstep_p50"], f["cstep_p99"], "p99 < 5 ms"),
         (f"filter alone (fired {f['fire_rate']:.0%})", f["filt_p50"], f["filt_p99"], "< 0.1 ms"),
         ("step without cache (187 frames)", f["rec_p50"], f["rec_p99"], ""),
+        ("  the same, torch.compile", f["crec_p50"], f["crec_p99"], ""),
     ]
+    if "ort_p50" in f:
+        rows.insert(2, ("exported step, ONNX Runtime", f["ort_p50"], f["ort_p99"], "p99 < 5 ms"))
+        rows.append(("  the same, ONNX Runtime", f["orec_p50"], f["orec_p99"], ""))
     for name, p50, p99, target in rows:
         print(f"{name:34s} p50 {p50:8.3f} ms   p99 {p99:8.3f} ms   {target}")
-    ratio = f["rec_p50"] / f["pair_step_p50"]
-    print(f"{'cache speed-up (p50, interleaved)':34s} {ratio:8.1f} x   (target >= 10 x)")
+    pairs = [("eager", "rec_p50", "pair_step_p50"), ("compiled", "crec_p50", "cpair_step_p50")]
+    if "ort_p50" in f:
+        pairs.append(("ONNX Runtime", "orec_p50", "opair_step_p50"))
+    for name, rec, step in pairs:
+        ratio = f[rec] / f[step]
+        print(
+            f"{'cache speed-up, ' + name:34s} {ratio:8.1f} x   (p50, interleaved; target >= 10 x)"
+        )
     print(f"{'throughput, 64 envs':34s} {f['tput64']:8.0f} env-steps/s")
     print(f"{'throughput, 4096 envs':34s} {f['tput4096']:8.0f} env-steps/s")
     kib = f["cache_bytes"] / 2**10
@@ -174,9 +295,20 @@ def main() -> None:
         recompute, cached = bench_recompute_vs_cache(model, n)
         figures["rec_p50"], figures["rec_p99"] = percentiles_ms(recompute)
         figures["pair_step_p50"] = percentiles_ms(cached)[0]
+        figures["cstep_p50"], figures["cstep_p99"] = percentiles_ms(
+            bench_cached_step(model, n, compile=True)
+        )
+        recompute, cached = bench_recompute_vs_cache(model, n, compile=True)
+        figures["crec_p50"], figures["crec_p99"] = percentiles_ms(recompute)
+        figures["cpair_step_p50"] = percentiles_ms(cached)[0]
         figures["tput64"] = bench_throughput(model, 64, n)
         figures["tput4096"] = bench_throughput(model, 4096, n)
         figures["cache_bytes"] = model.empty_cache(1).nbytes()
+    onnx = bench_onnx(model, n)
+    if onnx is not None:
+        figures["ort_p50"], figures["ort_p99"] = percentiles_ms(onnx[0])
+        figures["orec_p50"], figures["orec_p99"] = percentiles_ms(onnx[1])
+        figures["opair_step_p50"] = percentiles_ms(onnx[2])[0]
     report(figures, args.quick)
 
 

@@ -150,3 +150,23 @@ def test_a_saved_state_resumes_bit_for_bit(model) -> None:
     for a, b in zip(first, again, strict=True):
         assert torch.equal(a.action, b.action)
         assert torch.equal(a.z_filtered, b.z_filtered)
+
+
+def test_compiled_step_matches_eager_and_a_new_radius_does_not_recompile(model) -> None:
+    from torch._dynamo.utils import counters
+
+    eager, compiled = Controller(model, 1.0, B), Controller(model, 1.0, B, compile=True)
+    compiled.warm_up()
+    graphs = counters["stats"]["unique_graphs"]
+    for t, (window, state) in enumerate(frames(12, seed=3)):
+        if t == 6:
+            eager.r_safe = compiled.r_safe = 0.5
+            reset = torch.tensor([True, False, False])
+            eager.reset(reset)
+            compiled.reset(reset)
+        a, b = eager.step(window, state), compiled.step(window, state)
+        torch.testing.assert_close(b.action, a.action, rtol=1e-9, atol=1e-9)
+        torch.testing.assert_close(b.z_filtered, a.z_filtered, rtol=1e-9, atol=1e-9)
+        assert torch.equal(a.fired, b.fired)
+    assert compiled.r_safe == 0.5
+    assert counters["stats"]["unique_graphs"] == graphs

@@ -7,22 +7,14 @@ import json
 import numpy as np
 import pytest
 import torch
+from tests.small_model import SMALL
 
 from bwm.controller import Controller, InvalidateReason
 from bwm.deploy.export import INPUT_NAMES, deployment_metadata, export_onnx
 from bwm.filter import FilterCfg
-from bwm.model import BehaviorWorldModel, ModelCfg
+from bwm.model import BehaviorWorldModel
 
 ort = pytest.importorskip("onnxruntime")
-SMALL = ModelCfg(
-    d_model=32,
-    num_layers=2,
-    num_heads=2,
-    attn_window=8,
-    ffn_dim=64,
-    encoder_hidden=(64,),
-    decoder_hidden=(64,),
-)
 
 
 @pytest.fixture(scope="module")

@@ -69,8 +69,8 @@ def test_startup_written_into_each_env(train_env):
         np.testing.assert_allclose(
             m.geom_friction[info.robot_geom_ids, 0], d.dynamic_friction[i], rtol=1e-6
         )
-        zeta = rnd.restitution_to_dampratio(d.restitution[i : i + 1]).item()
-        np.testing.assert_allclose(m.geom_solref[info.robot_geom_ids, 1], zeta, rtol=1e-6)
+        # Restitution is only logged by default: the contacts keep their own damping.
+        np.testing.assert_array_equal(m.geom_solref[info.robot_geom_ids], info.default_geom_solref)
         scale = m.body_mass[[torso, lw, rwr]] / info.default_body_mass[[torso, lw, rwr]]
         assert np.all((scale >= 0.8 - 1e-6) & (scale <= 2.5 + 1e-6))
         offset = m.body_ipos[torso] - info.default_body_ipos[torso]

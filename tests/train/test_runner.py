@@ -3,26 +3,19 @@ the NaN guard and two-process training."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
+from tests.small_model import SMALL as _SMALL
 from tests.train.toy_env import CRITIC, ToyEnv
 
-from bwm.model import ModelCfg
 from bwm.train.config import PPOCfg, TrainCfg
 from bwm.train.factory import build_policy
 from bwm.train.rollout import collect
 from bwm.train.runner import NonFiniteError, Runner
 
-SMALL = ModelCfg(
-    d_model=32,
-    num_layers=2,
-    num_heads=2,
-    attn_window=8,
-    ffn_dim=64,
-    encoder_hidden=(64,),
-    decoder_hidden=(64,),
-    critic_hidden=(64, 64),
-)
+SMALL = dataclasses.replace(_SMALL, critic_hidden=(64, 64))
 
 
 def _cfg(tmp_path, policy="bwm", **kw) -> TrainCfg:

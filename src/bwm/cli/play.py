@@ -24,7 +24,7 @@ def _pin(cpu: int | None, rt_priority: int | None) -> None:
             ) from None
 
 
-def _setup(checkpoint: Path, robot: str, r_safe: float, threads: int):
+def _setup(checkpoint: Path, robot: str, r_safe: float, threads: int, compile: bool = False):
     import torch
 
     from bwm.controller import Controller
@@ -35,7 +35,11 @@ def _setup(checkpoint: Path, robot: str, r_safe: float, threads: int):
     # One core for the whole loop: intra-op threads only add scheduling jitter at batch 1.
     torch.set_num_threads(threads)
     model = load_bwm(checkpoint)
-    return Controller(model, r_safe), SimPlant(get_robot(robot))
+    controller = Controller(model, r_safe, compile=compile)
+    if compile:
+        print("compiling the step (20-45 s the first time, cached after)", flush=True)
+        controller.warm_up()
+    return controller, SimPlant(get_robot(robot))
 
 
 def _loop_cfg(duration_s: float | None, lookahead_frames: int):
@@ -102,6 +106,7 @@ def play(
     threads: int = 1,
     cpu: int | None = None,
     rt_priority: int | None = None,
+    compile: bool = False,
 ) -> int:
     """Replay a motion file through the policy in real time and print stage timings.
 
@@ -120,12 +125,14 @@ def play(
         cpu: Pin the whole process to this CPU core (default: let the OS schedule it).
         rt_priority: Run the loop under SCHED_FIFO at this priority (1-99; needs root), so
             other work on the machine cannot preempt it (default: normal scheduling).
+        compile: Compile the step with torch.compile before the loop starts (about 25% less
+            time per step on a CPU; the first compile takes 20-45 s).
     """
     from bwm.deploy.loop import LiveLoop
     from bwm.deploy.render import QposRecorder, render_rollout
     from bwm.deploy.sources import FileSource
 
-    controller, plant = _setup(checkpoint, robot, r_safe, threads)
+    controller, plant = _setup(checkpoint, robot, r_safe, threads, compile)
     names = plant.robot.joint_names
     source = FileSource.from_file(motion, names, csv_fps=csv_fps, lookahead_frames=lookahead_frames)
     if terrain is not None:
@@ -169,6 +176,7 @@ def serve(
     threads: int = 1,
     cpu: int | None = None,
     rt_priority: int | None = None,
+    compile: bool = False,
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -185,11 +193,13 @@ def serve(
         cpu: Pin the whole process to this CPU core (default: let the OS schedule it).
         rt_priority: Run the loop under SCHED_FIFO at this priority (1-99; needs root), so
             other work on the machine cannot preempt it (default: normal scheduling).
+        compile: Compile the step with torch.compile before the loop starts (about 25% less
+            time per step on a CPU; the first compile takes 20-45 s).
     """
     from bwm.deploy.loop import LiveLoop
     from bwm.deploy.sources import WebSocketSource
 
-    controller, plant = _setup(checkpoint, robot, r_safe, threads)
+    controller, plant = _setup(checkpoint, robot, r_safe, threads, compile)
     try:
         source = WebSocketSource(plant.robot.num_joints, host=host, port=port)
     except OSError as exc:

@@ -69,6 +69,11 @@ class RandomizationCfg:
     static_friction: tuple[float, float] = (0.3, 1.6)  # paper Table 2, startup
     dynamic_friction: tuple[float, float] = (0.3, 1.2)  # paper Table 2, startup
     restitution: tuple[float, float] = (0.0, 0.5)  # paper Table 2, startup
+    restitution_as_damping: bool = False
+    """Write the restitution draw into the robot contacts' damping ratio. Off: MuJoCo has no
+    restitution, and an underdamped soft contact bounces resting feet too, not only impacts
+    (measured, zero action: bodies reach 10 m/s instead of 3.5, episodes 21 steps instead of
+    29); the draw is then only logged, like the static friction."""
     wrist_torso_mass_scale: tuple[float, float] = (0.8, 2.5)  # paper Table 2, startup
     torso_com_x_m: tuple[float, float] = (-0.025, 0.025)  # paper Table 2, startup
     torso_com_yz_m: tuple[float, float] = (-0.05, 0.05)  # paper Table 2, startup

@@ -138,7 +138,7 @@ class TrackingEnv:
         if not self._randomize:
             return
         torso, *wrists = self._wrench_bodies.tolist()
-        rnd.apply_startup(self.sim, self.startup, torso, tuple(wrists))
+        rnd.apply_startup(self.sim, self.startup, torso, tuple(wrists), rc.restitution_as_damping)
         self.default_joint_pos += self.startup.joint_default_offset_rad.to(dev)
 
     @property

@@ -5,8 +5,10 @@ wrist/torso wrenches and the root-translation mask are redrawn at their interval
 MuJoCo has one Coulomb coefficient per contact, so of the two Table 2 friction draws the
 dynamic one is what the robot geoms get (the static draw is kept for logging); robot geoms
 have contact priority, so their coefficient is the contact's. MuJoCo has no restitution
-coefficient either: a restitution e becomes the contact's damping ratio, the one whose
-spring-damper bounce returns e of the impact speed, zeta = -ln e / sqrt(pi^2 + ln^2 e).
+coefficient either: on request (`restitution_as_damping`) a restitution e becomes the contact's
+damping ratio, the one whose spring-damper bounce returns e of the impact speed,
+zeta = -ln e / sqrt(pi^2 + ln^2 e); by default it is only logged, since a soft contact that
+damped also bounces feet at rest.
 """
 
 from __future__ import annotations
@@ -93,8 +95,14 @@ def sample_startup(
     )
 
 
-def apply_startup(sim: Sim, draws: StartupDraws, torso_id: int, wrist_ids: tuple[int, ...]):
-    """Write friction, restitution, wrist/torso mass and torso CoM into every environment."""
+def apply_startup(
+    sim: Sim,
+    draws: StartupDraws,
+    torso_id: int,
+    wrist_ids: tuple[int, ...],
+    restitution_as_damping: bool = False,
+) -> None:
+    """Write friction, wrist/torso mass, torso CoM (and restitution if asked) into every env."""
     info: SceneInfo = sim.info
     n, g = sim.num_envs, len(info.robot_geom_ids)
     envs = torch.arange(n)
@@ -102,9 +110,10 @@ def apply_startup(sim: Sim, draws: StartupDraws, torso_id: int, wrist_ids: tuple
     friction = torch.as_tensor(info.default_geom_friction, dtype=torch.float32).repeat(n, 1, 1)
     friction[:, :, 0] = draws.dynamic_friction[:, None]
     sim.set_model_field(envs, "geom_friction", geoms, friction)
-    solref = torch.as_tensor(info.default_geom_solref, dtype=torch.float32).repeat(n, 1, 1)
-    solref[:, :, 1] = restitution_to_dampratio(draws.restitution)[:, None].expand(n, g)
-    sim.set_model_field(envs, "geom_solref", geoms, solref)
+    if restitution_as_damping:
+        solref = torch.as_tensor(info.default_geom_solref, dtype=torch.float32).repeat(n, 1, 1)
+        solref[:, :, 1] = restitution_to_dampratio(draws.restitution)[:, None].expand(n, g)
+        sim.set_model_field(envs, "geom_solref", geoms, solref)
     bodies = torch.tensor([torso_id, *wrist_ids])
     mass = torch.as_tensor(info.default_body_mass[bodies.numpy()], dtype=torch.float32)
     inertia = torch.as_tensor(info.default_body_inertia[bodies.numpy()], dtype=torch.float32)

@@ -8,7 +8,22 @@ from torch import Tensor, nn
 from bwm.model.config import ModelCfg
 from bwm.model.encoder import ReferenceEncoder
 from bwm.model.heads import BWMOutput, Heads
+from bwm.model.normalizer import RunningNormalizer
 from bwm.model.transformer import CausalTransformer, KVCache
+
+
+def store_weights_input_major_(module: nn.Module) -> nn.Module:
+    """Hold every Linear weight (out, in) as the transpose of a contiguous (in, out) array.
+
+    Same values, shapes and state_dict. A one-row input, the deployed single-robot step, then
+    runs as x @ W_t with W_t contiguous, which MKL's GEMV reads about 3x faster than the
+    default layout (measured here: 1 MB of weights, one thread, 40 vs 64-130 us); batched
+    GEMMs are unaffected.
+    """
+    for layer in module.modules():
+        if isinstance(layer, nn.Linear):
+            layer.weight = nn.Parameter(layer.weight.detach().t().contiguous().t())
+    return module
 
 
 class BehaviorWorldModel(nn.Module):
@@ -23,8 +38,11 @@ class BehaviorWorldModel(nn.Module):
         super().__init__()
         self.cfg = cfg if cfg is not None else ModelCfg()
         self.encoder = ReferenceEncoder(self.cfg)
+        # Joint velocities reach 20 rad/s beside unit-scale angles: s_t enters normalized.
+        self.state_normalizer = RunningNormalizer(self.cfg.state_dim)
         self.core = CausalTransformer(self.cfg)
         self.heads = Heads(self.cfg)
+        store_weights_input_major_(self)
 
     def encode(self, window: Tensor) -> Tensor:
         """Latent command z_raw = E(c_t): (..., window_dim) -> (..., latent_dim)."""
@@ -60,7 +78,8 @@ class BehaviorWorldModel(nn.Module):
             cache = self.empty_cache(s.shape[0])
         if reset is not None:
             cache = cache.reset(reset)
-        h, cache = self.core.step(torch.cat((s, a_prev, z), dim=-1), cache)
+        e = torch.cat((self.state_normalizer(s), a_prev, z), dim=-1)
+        h, cache = self.core.step(e, cache)
         return self.heads(h), cache
 
     def forward_sequence(
@@ -83,7 +102,7 @@ class BehaviorWorldModel(nn.Module):
         Returns:
             Outputs with leading shape (B, T).
         """
-        e = torch.cat((s, a_prev, z), dim=-1)
+        e = torch.cat((self.state_normalizer(s), a_prev, z), dim=-1)
         return self.heads(self.core.forward_sequence(e, episode_start, prefix))
 
     def forward(

@@ -6,6 +6,7 @@ from torch import Tensor, nn
 
 from bwm.model.config import ModelCfg
 from bwm.model.encoder import mlp
+from bwm.model.normalizer import RunningNormalizer
 
 
 class Critic(nn.Module):
@@ -22,8 +23,9 @@ class Critic(nn.Module):
         if obs_dim < 1:
             raise ValueError(f"Critic obs_dim must be >= 1, got {obs_dim}")
         self.obs_dim = obs_dim
+        self.normalizer = RunningNormalizer(obs_dim)
         self.net = mlp(obs_dim, cfg.critic_hidden, 1)
 
     def forward(self, obs: Tensor) -> Tensor:
         """Values of privileged observations, (..., obs_dim) -> (...,)."""
-        return self.net(obs).squeeze(-1)
+        return self.net(self.normalizer(obs)).squeeze(-1)

@@ -15,6 +15,7 @@ from torch import Tensor, nn
 
 from bwm.model.config import ModelCfg
 from bwm.model.fsq import fsq
+from bwm.model.normalizer import RunningNormalizer
 
 
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
@@ -43,6 +44,7 @@ class ReferenceEncoder(nn.Module):
     def __init__(self, cfg: ModelCfg) -> None:
         super().__init__()
         self.fsq_levels = cfg.fsq_levels
+        self.normalizer = RunningNormalizer(cfg.window_dim)
         self.encoder = mlp(cfg.window_dim, cfg.encoder_hidden, cfg.latent_dim)
         self.decoder = mlp(cfg.latent_dim, cfg.decoder_hidden, cfg.window_dim)
 
@@ -55,7 +57,7 @@ class ReferenceEncoder(nn.Module):
         Returns:
             z_raw, the continuous latent command, shape (..., latent_dim).
         """
-        return self.encoder(window)
+        return self.encoder(self.normalizer(window))
 
     def reconstruct(self, z_raw: Tensor) -> Tensor:
         """Decode the FSQ-quantized latent back to a reference window (training only).

@@ -149,8 +149,10 @@ def sequence_positions(episode_start: Tensor, pos0: Tensor) -> Tensor:
         Positions, int64 (B, T): steps since the last episode start, or pos0 + index before one.
     """
     idx = torch.arange(episode_start.shape[1], device=episode_start.device)
-    minus_one = torch.full_like(idx, -1)
-    last_start = torch.where(episode_start, idx, minus_one).cummax(dim=1).values
+    # The latest start at or before each token, as a (T, T) masked max rather than a cummax:
+    # ONNX has no cummax, and T is a segment (tens to a few hundred tokens).
+    earlier = (idx[None, :] <= idx[:, None]) & episode_start[:, None, :]
+    last_start = torch.where(earlier, idx, -1).amax(dim=-1)
     return torch.where(last_start >= 0, idx - last_start, pos0[:, None] + idx)
 
 
@@ -191,6 +193,23 @@ def prefix_mask(episode_start: Tensor, prefix: KVCache, window: int) -> Tensor:
     age = i[None, :, None] + 1 + torch.remainder(prefix.t[:, None, None] - 1 - j, ring)
     same_episode = episode_start.long().cumsum(dim=1) == 0
     return prefix.valid[:, None, :] & (age < window) & same_episode[:, :, None]
+
+
+def _write_slot(
+    keys: Tensor, values: Tensor, envs: Tensor, slot: Tensor, k: Tensor, v: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Put one token's k, v (B, 1, H, Dh) into ring slot `slot` (B,) of keys, values (B, W, H, Dh).
+
+    Eagerly the ring is written in place. An exported graph cannot mutate its inputs, and the
+    scatter ONNX gets for the indexed write costs 3.2 ms per step in ONNX Runtime (most of its
+    step), so there the slot is selected into a new ring instead (the same values).
+    """
+    if torch.compiler.is_exporting():
+        at = (torch.arange(keys.shape[1], device=slot.device) == slot[:, None])[..., None, None]
+        return torch.where(at, k, keys), torch.where(at, v, values)
+    keys[envs, slot] = k[:, 0]
+    values[envs, slot] = v[:, 0]
+    return keys, values
 
 
 class Block(nn.Module):
@@ -259,13 +278,16 @@ class CausalTransformer(nn.Module):
         valid = cache.valid | (torch.arange(cache.window, device=e.device) == slot[:, None])
         mask = valid[:, None, None, :]
         cos, sin = self._angles(cache.pos[:, None], x.dtype)
+        rings = []
         for layer, block in enumerate(self.blocks):
             q, k, v = block.qkv_rotated(x, cos, sin)
-            keys, values = cache.k[:, layer], cache.v[:, layer]
-            keys[envs, slot] = k[:, 0]
-            values[envs, slot] = v[:, 0]
+            keys, values = _write_slot(cache.k[:, layer], cache.v[:, layer], envs, slot, k, v)
+            rings.append((keys, values))
             x = block.attend(x, q, keys, values, mask)
-        new = KVCache(k=cache.k, v=cache.v, valid=valid, pos=cache.pos + 1, t=cache.t + 1)
+        k_all, v_all = cache.k, cache.v  # written in place
+        if torch.compiler.is_exporting():
+            k_all, v_all = (torch.stack(r, dim=1) for r in zip(*rings, strict=True))
+        new = KVCache(k=k_all, v=v_all, valid=valid, pos=cache.pos + 1, t=cache.t + 1)
         return self.norm(x[:, 0]), new
 
     def forward_sequence(

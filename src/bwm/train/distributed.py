@@ -63,6 +63,19 @@ def mean(x: Tensor) -> Tensor:
     return y / world_size()
 
 
+def sum_fn():
+    """A function summing a tensor over ranks, or None without a group."""
+    if not is_distributed():
+        return None
+
+    def reduce(x: Tensor) -> Tensor:
+        y = x.detach().clone()
+        tdist.all_reduce(y, op=tdist.ReduceOp.SUM)
+        return y
+
+    return reduce
+
+
 def barrier() -> None:
     """Wait for every rank."""
     if is_distributed():

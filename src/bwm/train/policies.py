@@ -18,6 +18,7 @@ from torch import Tensor, nn
 from bwm.controller import Controller
 from bwm.model import BehaviorWorldModel, Critic, ModelCfg, action_log_prob, gmm_log_prob
 from bwm.model.encoder import masked_mean, mlp, reference_losses
+from bwm.model.normalizer import Reduce, RunningNormalizer
 from bwm.train.config import R_SAFE_TRAINING, AuxLossCfg
 
 OBS_KEYS = ("window", "window_clean", "state", "prev_action", "critic", "episode_start")
@@ -130,6 +131,12 @@ class BWMActorCritic(nn.Module):
             aux,
         )
 
+    def update_normalizers(self, data: dict[str, Tensor], reduce: Reduce | None = None) -> None:
+        """Merge the observations of a collected segment into the input statistics."""
+        self.model.encoder.normalizer.update(data["window"], reduce)
+        self.model.state_normalizer.update(data["state"], reduce)
+        self.critic.normalizer.update(data["critic"], reduce)
+
     def aux_loss(self, aux: dict[str, Tensor]) -> Tensor:
         """The weighted sum of Eq. (2)'s auxiliary terms."""
         w = self.aux_cfg
@@ -163,6 +170,7 @@ class MLPActorCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.frame_dim = frame_dim
+        self.normalizer = RunningNormalizer(frame_dim + state_dim)
         self.actor = mlp(frame_dim + state_dim + action_dim, hidden, action_dim)
         self.log_std = nn.Parameter(torch.full((action_dim,), model_cfg.init_action_log_std))
         self.critic = Critic(critic_dim, model_cfg)
@@ -173,8 +181,16 @@ class MLPActorCritic(nn.Module):
     def action_mean(self, obs: dict[str, Tensor]) -> Tensor:
         """Deterministic action from the current reference frame, state and last action."""
         # Only the first frame of the window: the current reference, as BeyondMimic observes it.
-        x = torch.cat([obs["window"][..., : self.frame_dim], obs["state"], obs["prev_action"]], -1)
-        return self.actor(x)
+        x = self.normalizer(self._frame_state(obs))
+        return self.actor(torch.cat([x, obs["prev_action"]], -1))
+
+    def _frame_state(self, obs: dict[str, Tensor]) -> Tensor:
+        return torch.cat([obs["window"][..., : self.frame_dim], obs["state"]], -1)
+
+    def update_normalizers(self, data: dict[str, Tensor], reduce: Reduce | None = None) -> None:
+        """Merge the observations of a collected segment into the input statistics."""
+        self.normalizer.update(self._frame_state(data), reduce)
+        self.critic.normalizer.update(data["critic"], reduce)
 
     def prefix(self) -> None:
         """An MLP has no history."""

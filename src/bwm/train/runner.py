@@ -61,6 +61,8 @@ class Runner:
         self.history: list[dict[str, float]] = []
         dist.broadcast_parameters(policy)
         self.obs = as_obs_dict(obs if obs is not None else env.reset())
+        # The first segment is collected under the statistics of the first observation.
+        self.policy.update_normalizers(self.obs, dist.sum_fn())
 
     # ---- one iteration -------------------------------------------------------------------
     def advantages(self, seg: Segment) -> tuple[Tensor, Tensor]:
@@ -150,6 +152,8 @@ class Runner:
         seg = self.collect()
         t1 = time.perf_counter()
         stats = self.update(seg)
+        # After the update, so a segment is collected and recomputed under the same statistics.
+        self.policy.update_normalizers(seg.data, dist.sum_fn())
         t2 = time.perf_counter()
         _check_finite(
             dict(self.policy.named_parameters()), f"after update {self.iteration}", self.last_good
