@@ -4,7 +4,7 @@ Prints the curve (mean tracking reward per step, i.e. the sum of the Table 2 tra
 and mean finished-episode length), the first and last
 tenth's means and their ratio, for each policy. Usage:
 
-    .venv/bin/python benchmarks/learn_check.py [--minutes 10] [--policies bwm,mlp]
+    .venv/bin/python benchmarks/learn_check.py [--minutes 20] [--policies bwm,mlp]
 """
 
 from __future__ import annotations
@@ -74,6 +74,10 @@ def run(policy: str, minutes: float, args) -> dict:
                 flush=True,
             )
     runner.save(cfg.out_dir / "final.pt")
+    rows = "".join(
+        f"{i + 1},{r:.6f},{n:.2f}\n" for i, (r, n) in enumerate(zip(rewards, lengths, strict=True))
+    )
+    (cfg.out_dir / "curve.csv").write_text("iteration,tracking_reward,episode_length\n" + rows)
     r0, r1 = tenth_means(rewards)
     valid = [x for x in lengths if x == x]
     l0, l1 = tenth_means(valid) if valid else (float("nan"), float("nan"))
@@ -92,9 +96,9 @@ def run(policy: str, minutes: float, args) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--policies", default="bwm,mlp")
-    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--minutes", type=float, default=20.0)
     p.add_argument("--max-iterations", type=int, default=10**6)
-    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--num-envs", type=int, default=128)
     p.add_argument("--clip", default="walk_forward_loop_002__A022")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--model", default="cpu-small", choices=sorted(MODEL_PRESETS))
@@ -115,7 +119,9 @@ def main() -> None:
         print(
             f"{r['policy']:6}  {r['iterations']:10d}  {r['reward_first']:.4f} -> "
             f"{r['reward_last']:.4f} ({r['reward_ratio']:.2f}x)  {r['length_first']:.1f} -> "
-            f"{r['length_last']:.1f} ({r['length_ratio']:.2f}x)"
+            f"{r['length_last']:.1f} ({r['length_ratio']:.2f}x)  "
+            f"{'meets' if r['reward_ratio'] >= 1.5 and r['length_ratio'] > 1 else 'misses'} "
+            "the target (reward >= 1.5x, longer episodes)"
         )
 
 

@@ -48,6 +48,33 @@ def test_file_replay_runs_from_the_first_step_to_the_end(small_model, plant, g1)
     assert report.running_steps == 39 and "transformer" in report.timings
 
 
+def test_compiled_step_replays_the_same_run_without_recompiling(small_model, g1):
+    import numpy as np
+    from torch._dynamo.utils import counters
+
+    from bwm.deploy.plant import SimPlant
+
+    motion = standing_motion(g1, num_frames=30)
+    runs = []
+    for compile in (False, True):
+        plant = SimPlant(g1)  # a fresh plant each: it keeps solver warmstarts and sensors
+        plant.set_pose(
+            plant.qpos_of(motion.root_pos_w[0], motion.root_quat_w[0], motion.joint_pos[0])
+        )
+        ctrl = Controller(small_model, 3.0, compile=compile)
+        ctrl.warm_up()
+        graphs = counters["stats"]["unique_graphs"]
+        loop = LiveLoop(ctrl, FileSource(motion), plant, FREE)
+        loop.run()
+        assert counters["stats"]["unique_graphs"] == graphs
+        runs.append((loop.log.m2[: loop.log.count].copy(), plant.sim.datas[0].qpos.copy()))
+        loop.close()
+        plant.close()
+    (m2_eager, qpos_eager), (m2_compiled, qpos_compiled) = runs
+    np.testing.assert_allclose(m2_compiled, m2_eager, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(qpos_compiled, qpos_eager, atol=1e-5)
+
+
 def test_idle_until_lookahead_then_switch_hold_and_resume(fed):
     loop, _src, feed = fed
     feed(10)

@@ -79,3 +79,27 @@ def test_startup_written_into_each_env(train_env):
         train_env.robot.default_joint_pos_rad, dtype=torch.float32
     )
     assert offsets.abs().max() <= 0.01 + 1e-6
+
+
+def test_restitution_written_as_damping_when_asked(flat_motion):
+    """The opt-in mapping puts each env's own damping ratio into its robot geoms."""
+    import dataclasses
+
+    from bwm.env.config import EnvCfg, FallenCfg
+    from bwm.env.env import TrackingEnv
+
+    base = EnvCfg()
+    cfg = dataclasses.replace(
+        base,
+        randomization=dataclasses.replace(base.randomization, restitution_as_damping=True),
+        fallen=FallenCfg(fraction=0.0, bank_size=1),
+    )
+    env = TrackingEnv(cfg, [flat_motion], 3, sim="mujoco", seed=4)
+    try:
+        geoms = env.sim.info.robot_geom_ids
+        for i, m in enumerate(env.sim.models):
+            zeta = rnd.restitution_to_dampratio(env.startup.restitution[i : i + 1]).item()
+            np.testing.assert_allclose(m.geom_solref[geoms, 1], zeta, rtol=1e-6)
+        assert len({float(m.geom_solref[geoms[0], 1]) for m in env.sim.models}) == 3
+    finally:
+        env.close()

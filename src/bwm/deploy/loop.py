@@ -160,7 +160,10 @@ class LiveLoop:
         self.buffer = FrameBuffer(self.cfg.window.buffer_frames, nj)
         self.builder = WindowBuilder(self.cfg.window, nj)
         self.log = StepLog(self.cfg.log_capacity)
-        self.clock = StageClock(controller.model)
+        # A compiled step is one graph: hooks inside it would recompile it (and could not time
+        # its parts), so its whole time is reported under `transformer`.
+        compiled = getattr(controller, "compiled", False)
+        self.clock = None if compiled else StageClock(controller.model)
         self.observers = list(observers or [])
         self.mode = LoopMode.IDLE
         self.latest: Snapshot | None = None
@@ -261,7 +264,9 @@ class LiveLoop:
             t.append(time.perf_counter())
             result = self.controller.step(window, state, a_prev=self._a_prev)
             self._a_prev = None
-            t += [self.clock.encoder_done, self.clock.filter_done, time.perf_counter()]
+            end = time.perf_counter()
+            marks = (t[-1], t[-1]) if self.clock is None else self.clock.marks()
+            t += [*marks, end]
             targets = self.plant.pd_targets(result.action)
         else:
             t += [t[-1]] * 4
@@ -376,7 +381,8 @@ class LiveLoop:
 
     def close(self) -> None:
         """Detach the timing hooks and close the source (the plant belongs to the caller)."""
-        self.clock.remove()
+        if self.clock is not None:
+            self.clock.remove()
         self.source.close()
 
 

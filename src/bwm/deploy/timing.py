@@ -42,6 +42,10 @@ class StageClock:
     def _mark_filter(self, *_args) -> None:
         self.filter_done = time.perf_counter()
 
+    def marks(self) -> tuple[float, float]:
+        """(end of E, end of the filter) of the last step."""
+        return self.encoder_done, self.filter_done
+
     def remove(self) -> None:
         """Detach the hooks."""
         for h in self._handles:
