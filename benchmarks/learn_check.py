@@ -49,7 +49,9 @@ def run(policy: str, minutes: float, args) -> dict:
         ),
         # Few environments make noisy minibatches: fewer, larger ones keep the KL-adapted step
         # from being spent on noise.
-        ppo=dataclasses.replace(PPOCfg(), num_minibatches=args.num_minibatches),
+        ppo=dataclasses.replace(
+            PPOCfg(), num_minibatches=args.num_minibatches, desired_kl=args.desired_kl
+        ),
     )
     env_cfg = EnvCfg()
     # Fallen starts run to the clip's end with gated rewards: a check of tracking leaves them
@@ -107,6 +109,7 @@ def main() -> None:
     p.add_argument("--init-log-std", type=float, default=-1.0)
     p.add_argument("--num-minibatches", type=int, default=4)
     p.add_argument("--fallen-fraction", type=float, default=0.0)
+    p.add_argument("--desired-kl", type=float, default=PPOCfg().desired_kl)
     p.add_argument("--print-every", type=int, default=5)
     p.add_argument("--out", default="runs/learn_check")
     args = p.parse_args()
