@@ -1,8 +1,9 @@
 """Does training learn? BWM and MLP baseline on one short real clip, CPU backend, 2 threads.
 
 Prints the curve (mean tracking reward per step, i.e. the sum of the Table 2 tracking terms,
-and mean finished-episode length), the first and last
-tenth's means and their ratio, for each policy. Usage:
+and mean finished-episode length), the first and last tenth's means and their ratio, for each
+policy, and writes it to OUT/<policy>/curve.csv. Defaults: 20 minutes per policy, 128 envs,
+the PPO defaults (4 minibatches), randomization on, fallen starts off. Usage:
 
     .venv/bin/python benchmarks/learn_check.py [--minutes 20] [--policies bwm,mlp]
 """
