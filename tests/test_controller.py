@@ -1,9 +1,11 @@
 """The deployed step: order of 3.4, pass-through rules, runtime radius, cache handling."""
 
+import dataclasses
 import math
 
 import pytest
 import torch
+from tests.small_model import SMALL
 
 from bwm.controller import Controller, InvalidateReason
 from bwm.filter import FilterCfg, retract
@@ -15,13 +17,8 @@ B = 3
 @pytest.fixture
 def model() -> BehaviorWorldModel:
     torch.manual_seed(0)
-    cfg = ModelCfg(
-        d_model=32,
-        num_heads=2,
-        num_layers=2,
-        ffn_dim=64,
-        encoder_hidden=(32,),
-        decoder_hidden=(32,),
+    cfg = dataclasses.replace(
+        SMALL, attn_window=ModelCfg().attn_window, encoder_hidden=(32,), decoder_hidden=(32,)
     )
     return BehaviorWorldModel(cfg).double()
 

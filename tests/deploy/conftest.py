@@ -2,22 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import types
 
 import pytest
 import torch
 from tests.conftest import standing_motion
+from tests.small_model import SMALL as _SMALL
 
 from bwm.model import BehaviorWorldModel, ModelCfg
 
-SMALL = ModelCfg(
-    d_model=32,
-    num_layers=1,
-    num_heads=2,
-    ffn_dim=64,
-    encoder_hidden=(64,),
-    decoder_hidden=(64,),
-    critic_hidden=(32,),
+SMALL = dataclasses.replace(
+    _SMALL, num_layers=1, attn_window=ModelCfg().attn_window, critic_hidden=(32,)
 )
 """Timing and plumbing need no skill: the smallest network keeps the tests fast."""
 

@@ -8,9 +8,12 @@ clip succeeds, a long one fails, and the long one is still scored to its end.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
+from tests.small_model import SMALL
 
 from bwm.env.config import eval_cfg
 from bwm.env.env import TrackingEnv
@@ -85,15 +88,7 @@ def test_checkpoints_of_both_policies_evaluate(still_corpus, tmp_path):
     from bwm.train.config import TrainCfg
     from bwm.train.run import build_runner
 
-    small = ModelCfg(
-        num_layers=2,
-        d_model=32,
-        num_heads=2,
-        ffn_dim=64,
-        encoder_hidden=(64,),
-        decoder_hidden=(64,),
-        critic_hidden=(64,),
-    )
+    small = dataclasses.replace(SMALL, attn_window=ModelCfg().attn_window, critic_hidden=(64,))
     for policy in ("bwm", "mlp"):
         cfg = TrainCfg(
             policy=policy,

@@ -1,9 +1,11 @@
 """Single-step rollout with the KV cache == whole-sequence recompute (building-blocks.md 2.2)."""
 
+import dataclasses
 import itertools
 
 import pytest
 import torch
+from tests.small_model import SMALL
 
 from bwm.model import BehaviorWorldModel, BWMOutput, KVCache, ModelCfg
 
@@ -13,13 +15,8 @@ SEGMENT_BOUNDS = (0, 37, 120, 121, 250, 283, 400)
 
 def small_model(dtype: torch.dtype) -> BehaviorWorldModel:
     torch.manual_seed(0)
-    cfg = ModelCfg(
-        d_model=32,
-        num_heads=2,
-        num_layers=2,
-        ffn_dim=64,
-        encoder_hidden=(16,),
-        decoder_hidden=(16,),
+    cfg = dataclasses.replace(
+        SMALL, attn_window=ModelCfg().attn_window, encoder_hidden=(16,), decoder_hidden=(16,)
     )
     return BehaviorWorldModel(cfg).to(dtype)
 
