@@ -1,9 +1,13 @@
 """Does training learn? BWM and MLP baseline on one short real clip, CPU backend, 2 threads.
 
-Prints the curve (mean tracking reward per step, i.e. the sum of the Table 2 tracking terms,
-and mean finished-episode length), the first and last tenth's means and their ratio, for each
-policy, and writes it to OUT/<policy>/curve.csv. Defaults: 20 minutes per policy, 128 envs,
-the PPO defaults (4 minibatches), randomization on, fallen starts off. Usage:
+Prints the curve and writes it to OUT/<policy>/curve.csv: the mean tracking return of the
+episodes that finished in each iteration (the sum over the episode of the Table 2 tracking terms,
+as rsl_rl's "Mean reward" sums the reward), the mean tracking reward per step, and the mean
+finished-episode length. The check compares the last tenth of iterations with the first: the
+tracking return at least 1.5x and longer episodes. The per-step reward's ratio is printed too;
+it understates learning, since a fresh episode starts on the reference and a longer one drifts.
+Defaults: 20 minutes per policy, 128 envs, the PPO defaults (4 minibatches), randomization on,
+fallen starts off. Usage:
 
     .venv/bin/python benchmarks/learn_check.py [--minutes 20] [--policies bwm,mlp]
 """
@@ -63,14 +67,16 @@ def run(policy: str, minutes: float, args) -> dict:
     env = TrackingEnv(env_cfg, one_clip_corpus(args.clip), cfg.num_envs, seed=cfg.seed)
     runner = build_runner(cfg, env=env)
     deadline = time.monotonic() + 60 * minutes
-    rewards, lengths = [], []
+    returns, rewards, lengths = [], [], []
     while time.monotonic() < deadline and runner.iteration < args.max_iterations:
         stats = runner.iterate()
+        returns.append(stats.get("episode/tracking_return", float("nan")))
         rewards.append(stats.get("reward/tracking", stats["reward/total"]))
         lengths.append(stats.get("episode/length", float("nan")))
         if runner.iteration % args.print_every == 0:
             print(
-                f"{policy} it {runner.iteration:4d}  reward {rewards[-1]:.4f}  "
+                f"{policy} it {runner.iteration:4d}  return {returns[-1]:.3f}  "
+                f"reward/step {rewards[-1]:.4f}  "
                 f"episode length {lengths[-1]:6.1f}  value loss {stats['loss/value']:.4f}  "
                 f"kl {stats['ppo/kl']:.4f}  lr {stats['ppo/learning_rate']:.1e}  "
                 f"{stats['perf/iteration_s']:.1f} s/it",
@@ -78,22 +84,17 @@ def run(policy: str, minutes: float, args) -> dict:
             )
     runner.save(cfg.out_dir / "final.pt")
     rows = "".join(
-        f"{i + 1},{r:.6f},{n:.2f}\n" for i, (r, n) in enumerate(zip(rewards, lengths, strict=True))
+        f"{i + 1},{g:.6f},{r:.6f},{n:.2f}\n"
+        for i, (g, r, n) in enumerate(zip(returns, rewards, lengths, strict=True))
     )
-    (cfg.out_dir / "curve.csv").write_text("iteration,tracking_reward,episode_length\n" + rows)
-    r0, r1 = tenth_means(rewards)
-    valid = [x for x in lengths if x == x]
-    l0, l1 = tenth_means(valid) if valid else (float("nan"), float("nan"))
-    return {
-        "policy": policy,
-        "iterations": runner.iteration,
-        "reward_first": r0,
-        "reward_last": r1,
-        "reward_ratio": r1 / max(r0, 1e-9),
-        "length_first": l0,
-        "length_last": l1,
-        "length_ratio": l1 / max(l0, 1e-9),
-    }
+    (cfg.out_dir / "curve.csv").write_text(
+        "iteration,tracking_return,tracking_reward_per_step,episode_length\n" + rows
+    )
+    out = {"policy": policy, "iterations": runner.iteration}
+    for name, curve in (("return", returns), ("reward", rewards), ("length", lengths)):
+        first, last = tenth_means([x for x in curve if x == x] or [float("nan")])
+        out.update({f"{name}_first": first, f"{name}_last": last, f"{name}_ratio": last / first})
+    return out
 
 
 def main() -> None:
@@ -115,17 +116,16 @@ def main() -> None:
     p.add_argument("--out", default="runs/learn_check")
     args = p.parse_args()
     results = [run(name, args.minutes, args) for name in args.policies.split(",")]
-    print(
-        "\npolicy  iterations  tracking reward first->last (ratio)  "
-        "episode length first->last (ratio)"
-    )
+    print("\nfirst tenth of iterations -> last tenth (ratio)")
     for r in results:
+        meets = r["return_ratio"] >= 1.5 and r["length_ratio"] > 1
         print(
-            f"{r['policy']:6}  {r['iterations']:10d}  {r['reward_first']:.4f} -> "
-            f"{r['reward_last']:.4f} ({r['reward_ratio']:.2f}x)  {r['length_first']:.1f} -> "
-            f"{r['length_last']:.1f} ({r['length_ratio']:.2f}x)  "
-            f"{'meets' if r['reward_ratio'] >= 1.5 and r['length_ratio'] > 1 else 'misses'} "
-            "the target (reward >= 1.5x, longer episodes)"
+            f"{r['policy']}, {r['iterations']} iterations: tracking return "
+            f"{r['return_first']:.3f} -> {r['return_last']:.3f} ({r['return_ratio']:.2f}x), "
+            f"tracking reward per step {r['reward_first']:.4f} -> {r['reward_last']:.4f} "
+            f"({r['reward_ratio']:.2f}x), episode length {r['length_first']:.1f} -> "
+            f"{r['length_last']:.1f} ({r['length_ratio']:.2f}x); "
+            f"{'meets' if meets else 'misses'} the target (return >= 1.5x, longer episodes)"
         )
 
 

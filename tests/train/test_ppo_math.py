@@ -9,6 +9,7 @@ import torch
 
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
+from bwm.train.rollout import episode_sums
 
 
 def test_gae_by_hand():
@@ -68,3 +69,18 @@ def test_learning_rate_rule():
     assert adapt_learning_rate(1e-3, 0.01, 0.01, (1e-5, 1e-2)) == 1e-3
     assert adapt_learning_rate(1e-5, 1.0, 0.01, (1e-5, 1e-2)) == 1e-5
     assert adapt_learning_rate(1e-3, 1.0, None, (1e-5, 1e-2)) == 1e-3
+
+
+def test_episode_sums_carry_across_segments_by_hand():
+    values = torch.tensor([[1.0, 2.0, 3.0, 4.0], [10.0, 20.0, 30.0, 40.0], [1.0, 1.0, 1.0, 1.0]])
+    done = torch.tensor([[0, 1, 0, 1], [0, 0, 0, 0], [0, 1, 0, 0]], dtype=torch.bool)
+    running = torch.tensor([5.0, 7.0, 0.0])
+    finished, after = episode_sums(values, done, running)
+    # env 0: 5+1+2 ends at step 1, then 3+4 at step 3; env 2: 1+1 ends at step 1; env 1 runs on.
+    torch.testing.assert_close(finished, torch.tensor([8.0, 2.0, 7.0]))
+    torch.testing.assert_close(after, torch.tensor([0.0, 107.0, 2.0]))
+    # Two half segments give what the whole one gives.
+    f1, mid = episode_sums(values[:, :2], done[:, :2], running)
+    f2, end = episode_sums(values[:, 2:], done[:, 2:], mid)
+    torch.testing.assert_close(torch.cat([f1, f2]), finished)
+    torch.testing.assert_close(end, after)

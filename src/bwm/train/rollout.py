@@ -44,6 +44,28 @@ def _obs(obs: dict[str, Tensor]) -> dict[str, Tensor]:
     return out
 
 
+def episode_sums(values: Tensor, done: Tensor, running: Tensor) -> tuple[Tensor, Tensor]:
+    """Sums of `values` over each episode that ends in a segment, carried across segments.
+
+    rsl_rl's "mean reward" is this sum of the reward over finished episodes.
+
+    Args:
+        values: Per-step values, (N, T).
+        done: The episode ends after the step, bool (N, T).
+        running: Each environment's sum so far in its current episode, (N,).
+
+    Returns:
+        (finished, running): the sums of the episodes that ended, (K,) in step order, and the
+        running sums after the segment, (N,).
+    """
+    finished = []
+    for t in range(values.shape[1]):
+        running = running + values[:, t]
+        finished.append(running[done[:, t]])
+        running = torch.where(done[:, t], torch.zeros_like(running), running)
+    return torch.cat(finished), running
+
+
 def collect(
     env,
     policy,

@@ -30,8 +30,14 @@ def _progress(cfg: TrainCfg):
 
     def update(iteration: int, stats: dict[str, float]) -> None:
         bar.n = iteration
+        episode = {  # rsl_rl's mean reward (a finished episode's return) and length
+            k: f"{stats[f'episode/{k}']:.2f}"
+            for k in ("return", "length")
+            if f"episode/{k}" in stats
+        }
         bar.set_postfix(
             reward=f"{stats['reward/total']:.3f}",
+            **episode,
             sps=f"{stats['perf/policy_steps_per_s']:.0f}",
             refresh=False,
         )

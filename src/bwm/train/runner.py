@@ -20,7 +20,7 @@ from bwm.train import distributed as dist
 from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from bwm.train.rollout import Segment, as_obs_dict, collect
+from bwm.train.rollout import Segment, as_obs_dict, collect, episode_sums
 
 
 class NonFiniteError(RuntimeError):
@@ -61,8 +61,14 @@ class Runner:
         self.history: list[dict[str, float]] = []
         dist.broadcast_parameters(policy)
         self.obs = as_obs_dict(obs if obs is not None else env.reset())
+        self.episode_sums = self._zero_episode_sums()
         # The first segment is collected under the statistics of the first observation.
         self.policy.update_normalizers(self.obs, dist.sum_fn())
+
+    def _zero_episode_sums(self) -> dict[str, Tensor]:
+        """Running per-episode sums of the reward and of the tracking reward, (N,) each."""
+        zeros = torch.zeros(self.obs["state"].shape[0], device=self.device)
+        return {"return": zeros, "tracking_return": zeros.clone()}
 
     # ---- one iteration -------------------------------------------------------------------
     def advantages(self, seg: Segment) -> tuple[Tensor, Tensor]:
@@ -173,9 +179,10 @@ class Runner:
         return stats
 
     def _rollout_stats(self, seg: Segment) -> dict[str, float]:
-        """Segment means of the reward, of each reward term and of finished episodes' lengths.
+        """Segment means of the reward and of each reward term, and finished episodes' stats.
 
-        Terms come from `info["reward_terms"]`, lengths from `info["episode_steps"]` where done.
+        Terms come from `info["reward_terms"]`, lengths from `info["episode_steps"]` where done;
+        episode sums (rsl_rl's "mean reward") run on across segments.
         """
         d = seg.data
         out = {
@@ -192,8 +199,24 @@ class Runner:
             for n in (seg.infos[0].get("errors", {}) if seg.infos else {})
             if n in (terms[0] if terms else {})
         ]
+        per_step = {"return": d["reward"]}
         if tracked:
             out["reward/tracking"] = sum(out[f"reward/{n}"] for n in tracked)
+            per_step["tracking_return"] = torch.stack(
+                [sum(t[n] for n in tracked) for t in terms], dim=1
+            )
+        out.update(self._episode_stats(seg, per_step))
+        return out
+
+    def _episode_stats(self, seg: Segment, per_step: dict[str, Tensor]) -> dict[str, float]:
+        """Means over the episodes that finished in the segment: each sum, and the length."""
+        d, out = seg.data, {}
+        for name, values in per_step.items():
+            finished, self.episode_sums[name] = episode_sums(
+                values, d["done"], self.episode_sums[name]
+            )
+            if finished.numel():
+                out[f"episode/{name}"] = float(finished.float().mean())
         lengths = [
             i["episode_steps"][done]
             for i, done in zip(seg.infos, d["done"].unbind(1), strict=True)
@@ -232,6 +255,7 @@ class Runner:
             "generator": self.generator.get_state(),
             "rollout_state": self.policy.rollout_state(),
             "obs": self.obs,
+            "episode_sums": self.episode_sums,
             "env": env_state,
             "history": self.history,
             "train_cfg": self.cfg,
@@ -265,10 +289,12 @@ class Runner:
             self.env.load_state_dict(ck["env"])
             self.policy.load_rollout_state(ck["rollout_state"])
             self.obs = ck["obs"]
+            self.episode_sums = ck.get("episode_sums", self._zero_episode_sums())
         else:
             # The saved observation belongs to an environment state we cannot restore: start
             # fresh episodes (their episode_start flags also reset the policy's history).
             self.obs = as_obs_dict(self.env.reset())
+            self.episode_sums = self._zero_episode_sums()
         self.last_good = Path(path)
 
     def init_from(self, path: Path) -> None:
