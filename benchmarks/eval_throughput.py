@@ -8,6 +8,10 @@ Trains nothing: a freshly initialised checkpoint of each policy is enough to tim
 
 from __future__ import annotations
 
+from bwm.openmp import limit_openmp_spin
+
+limit_openmp_spin()  # before torch loads libgomp, as `bwm` does
+
 import argparse
 import dataclasses
 import time

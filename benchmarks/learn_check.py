@@ -14,6 +14,10 @@ fallen starts off. Usage:
 
 from __future__ import annotations
 
+from bwm.openmp import limit_openmp_spin
+
+limit_openmp_spin()  # before torch loads libgomp, as `bwm` does
+
 import argparse
 import dataclasses
 import time

@@ -2,12 +2,19 @@
 
 Prints env-only stepping, the rollout with the policy step, the update's seconds and achieved
 GFLOP/s next to this machine's dense matmul GFLOP/s (measured here, same threads), the whole
-loop's env-steps/s, peak memory, and the stored KV prefix per environment. Usage:
+loop's env-steps/s, peak memory, and the stored KV prefix per environment.
 
-    .venv/bin/python benchmarks/train_throughput.py [--num-envs 64] [--iterations 3]
+Env-only stepping (zero actions) and the rollout are timed in turn, each from fresh episodes;
+the rollout's share is the median of the per-iteration ratios. Usage:
+
+    .venv/bin/python benchmarks/train_throughput.py [--num-envs 64] [--iterations 5]
 """
 
 from __future__ import annotations
+
+from bwm.openmp import limit_openmp_spin
+
+limit_openmp_spin()  # before torch loads libgomp, as `bwm` does
 
 import argparse
 import resource
@@ -50,7 +57,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--policy", default="bwm")
     p.add_argument("--num-envs", type=int, default=64)
-    p.add_argument("--iterations", type=int, default=3)
+    p.add_argument("--iterations", type=int, default=5)
     p.add_argument("--threads", type=int, default=2)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
@@ -67,43 +74,51 @@ def main() -> None:
     steps = cfg.ppo.num_steps_per_env * cfg.num_envs
     peak = matmul_gflops()
 
-    env_t, roll_t, upd_t, loop_t = [], [], [], []
-    action = torch.zeros(cfg.num_envs, cfg.model.action_dim)
+    def step_env(actions) -> float:
+        runner.obs = as_obs_dict(runner.env.reset())  # each phase starts from fresh episodes
+        t = time.perf_counter()
+        for action in actions:
+            runner.env.step(action)
+        return time.perf_counter() - t
+
+    zero = [torch.zeros(cfg.num_envs, cfg.model.action_dim)] * cfg.ppo.num_steps_per_env
+    seg = runner.collect()  # warm-up
+    times = {k: [] for k in ("env", "rollout", "update", "loop")}
     for _ in range(args.iterations):
         torch.set_num_threads(cfg.rollout_torch_threads)
-        t = time.perf_counter()
-        for _ in range(cfg.ppo.num_steps_per_env):
-            runner.env.step(action)
-        env_t.append(time.perf_counter() - t)
+        times["env"].append(step_env(zero))
         runner.obs = as_obs_dict(runner.env.reset())
+        torch.set_num_threads(args.threads)
         t = time.perf_counter()
         seg = runner.collect()
-        roll_t.append(time.perf_counter() - t)
+        times["rollout"].append(time.perf_counter() - t)
         t = time.perf_counter()
         runner.update(seg)
-        upd_t.append(time.perf_counter() - t)
+        times["update"].append(time.perf_counter() - t)
         t = time.perf_counter()
         runner.iterate()
-        loop_t.append(time.perf_counter() - t)
+        times["loop"].append(time.perf_counter() - t)
+    sps = {k: steps / statistics.median(v) for k, v in times.items()}
+    ratio = statistics.median(e / r for e, r in zip(times["env"], times["rollout"], strict=True))
     flops = update_flops(runner, seg)
-    env_sps, roll_sps = steps / statistics.median(env_t), steps / statistics.median(roll_t)
-    upd = statistics.median(upd_t)
+    upd = statistics.median(times["update"])
     print(
         f"policy {args.policy}, {cfg.num_envs} envs, {cfg.ppo.num_steps_per_env} steps, "
         f"{args.threads} threads, medians of {args.iterations}"
     )
-    print(f"env only:            {env_sps:8.0f} env-steps/s")
-    print(f"rollout with policy: {roll_sps:8.0f} env-steps/s  ({roll_sps / env_sps:.0%} of env)")
+    print(f"env only:                  {sps['env']:8.0f} env-steps/s")
+    print(f"rollout with policy:       {sps['rollout']:8.0f} env-steps/s  ({ratio:.0%} of env)")
     print(
-        f"update:              {upd:8.2f} s/iteration, {flops / upd / 1e9:.1f} GFLOP/s "
+        f"update:                    {upd:8.2f} s/iteration, {flops / upd / 1e9:.1f} GFLOP/s "
         f"({flops / upd / 1e9 / peak:.0%} of the {peak:.1f} GFLOP/s matmul peak)"
     )
-    print(f"whole loop:          {steps / statistics.median(loop_t):8.0f} env-steps/s")
-    print(f"peak memory:         {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB")
+    print(f"whole loop:                {sps['loop']:8.0f} env-steps/s")
+    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    print(f"peak memory:               {peak_gb:.2f} GB")
     if seg.prefix is not None:
         per_env = seg.prefix.nbytes() / cfg.num_envs
         print(
-            f"KV prefix per env:   {per_env / 1e3:.0f} kB (x 4096 envs = "
+            f"KV prefix per env:         {per_env / 1e3:.0f} kB (x 4096 envs = "
             f"{4096 * per_env / 1e9:.2f} GB)"
         )
 

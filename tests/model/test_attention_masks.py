@@ -3,6 +3,7 @@
 import torch
 
 from bwm.model import BehaviorWorldModel, ModelCfg
+from bwm.model.transformer import attend_one_query
 
 T = 200
 
@@ -75,3 +76,21 @@ def test_nothing_before_the_episode_start_is_seen() -> None:
     )
     inside = outputs_after_perturbing(model, start, start=start)
     assert not torch.equal(inside[T - 1], base[T - 1])
+
+
+def test_one_query_attention_equals_sdpa() -> None:
+    gen = torch.Generator().manual_seed(5)
+    b, w, h, dh = 7, 32, 4, 16
+    q = torch.randn(b, 1, h, dh, generator=gen, dtype=torch.float64)
+    k = torch.randn(b, w, h, dh, generator=gen, dtype=torch.float64)
+    v = torch.randn(b, w, h, dh, generator=gen, dtype=torch.float64)
+    valid = torch.rand(b, w, generator=gen) < 0.5
+    valid[0] = False
+    valid[0, 3] = True  # a fresh episode: its own key only
+    valid[1] = True
+    expected = torch.nn.functional.scaled_dot_product_attention(
+        q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2), attn_mask=valid[:, None, None]
+    ).transpose(1, 2)
+    out = attend_one_query(q, k, v, valid)
+    torch.testing.assert_close(out, expected, rtol=0, atol=1e-12)
+    torch.testing.assert_close(out[0], v[0, 3:4], rtol=0, atol=1e-12)

@@ -12,7 +12,7 @@ from tests.train.toy_env import CRITIC, ToyEnv
 
 from bwm.train.config import PPOCfg, TrainCfg
 from bwm.train.factory import build_policy
-from bwm.train.rollout import collect
+from bwm.train.rollout import collect, value_segment
 from bwm.train.runner import NonFiniteError, Runner
 
 SMALL = dataclasses.replace(_SMALL, critic_hidden=(64, 64))
@@ -49,6 +49,7 @@ def test_first_epoch_ratio_is_one_even_with_a_stale_prefix(tmp_path, policy):
     runner.iterate()  # parameters change: the next prefix was made by the old policy
     runner.iterate()
     seg, _ = collect(runner.env, runner.policy, runner.obs, 12, runner.generator)
+    value_segment(runner.policy.critic, seg)
     data, prefix = seg.select(torch.arange(8))
     with torch.no_grad():
         ev = runner.policy.evaluate(data, prefix)

@@ -11,6 +11,7 @@ import importlib
 import sys
 
 from bwm.errors import BwmInputError
+from bwm.openmp import limit_openmp_spin
 
 COMMANDS: dict[str, tuple[str, str, str]] = {}
 """Subcommand -> (module, function, one-line help)."""
@@ -58,6 +59,7 @@ def _resolve(argv: list[str]) -> tuple[str, list[str]] | None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `bwm` script."""
+    limit_openmp_spin()  # before any subcommand imports torch
     import tyro
 
     argv = sys.argv[1:] if argv is None else argv

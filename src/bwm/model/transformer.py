@@ -212,6 +212,26 @@ def _write_slot(
     return keys, values
 
 
+def attend_one_query(q: Tensor, k: Tensor, v: Tensor, valid: Tensor) -> Tensor:
+    """Softmax attention of one query per env over a ring of keys; SDPA's values.
+
+    Written out because for one query SDPA's CPU kernel (built for query blocks) is slower with
+    two threads than with one: at 64 envs these two reductions take 0.2 ms a layer, SDPA 0.37.
+
+    Args:
+        q: Queries, (B, 1, H, Dh).
+        k: Keys, (B, W, H, Dh).
+        v: Values, (B, W, H, Dh).
+        valid: Bool (B, W), True = attend; each row must allow at least one key.
+
+    Returns:
+        Attention output, (B, 1, H, Dh).
+    """
+    scores = (k * q).sum(-1) * q.shape[-1] ** -0.5
+    weights = scores.masked_fill(~valid[..., None], float("-inf")).softmax(dim=1)
+    return (weights[..., None] * v).sum(dim=1, keepdim=True)
+
+
 class Block(nn.Module):
     """One pre-norm Transformer layer: x + Attn(LN(x)), then x + FFN(LN(x))."""
 
@@ -242,7 +262,11 @@ class Block(nn.Module):
         a = F.scaled_dot_product_attention(
             q.transpose(1, 2), k.transpose(1, 2), v.transpose(1, 2), attn_mask=mask
         )
-        x = x + self.proj(a.transpose(1, 2).reshape(x.shape))
+        return self.finish(x, a.transpose(1, 2))
+
+    def finish(self, x: Tensor, a: Tensor) -> Tensor:
+        """The rest of the layer after attention output `a` (B, T, H, Dh): projection and FFN."""
+        x = x + self.proj(a.reshape(x.shape))
         return x + self.ffn(self.norm2(x))
 
 
@@ -276,14 +300,13 @@ class CausalTransformer(nn.Module):
         slot = cache.t % cache.window
         # The slot written now held the token W steps back, so the ring is exactly the window.
         valid = cache.valid | (torch.arange(cache.window, device=e.device) == slot[:, None])
-        mask = valid[:, None, None, :]
         cos, sin = self._angles(cache.pos[:, None], x.dtype)
         rings = []
         for layer, block in enumerate(self.blocks):
             q, k, v = block.qkv_rotated(x, cos, sin)
             keys, values = _write_slot(cache.k[:, layer], cache.v[:, layer], envs, slot, k, v)
             rings.append((keys, values))
-            x = block.attend(x, q, keys, values, mask)
+            x = block.finish(x, attend_one_query(q, keys, values, valid))
         k_all, v_all = cache.k, cache.v  # written in place
         if torch.compiler.is_exporting():
             k_all, v_all = (torch.stack(r, dim=1) for r in zip(*rings, strict=True))

@@ -4,7 +4,8 @@ Both expose the same three calls. `act` runs one rollout step for all environmen
 whatever recurrent state the policy has; `prefix` returns that state, detached, at the start of
 a segment; `evaluate` recomputes a whole stored segment for a subset of environments, with
 gradients, attached to that prefix, and returns what the PPO loss needs plus the auxiliary
-losses.
+losses. Their `critic` module values the privileged observation; the rollout calls it once over
+the collected segment rather than at every step.
 """
 
 from __future__ import annotations
@@ -32,8 +33,6 @@ class Act(NamedTuple):
     """Sampled action, (N, A)."""
     log_prob: Tensor
     """log pi(a | history), (N,)."""
-    value: Tensor
-    """V(critic obs), (N,)."""
     mean: Tensor
     """Action mean, (N, A)."""
     log_std: Tensor
@@ -97,7 +96,6 @@ class BWMActorCritic(nn.Module):
         return Act(
             res.action,
             log_prob,
-            self.critic(obs["critic"]),
             out.action_mean,
             out.action_log_std,
             res.fired,
@@ -206,7 +204,6 @@ class MLPActorCritic(nn.Module):
         return Act(
             action,
             action_log_prob(action, mean, log_std),
-            self.critic(obs["critic"]),
             mean,
             log_std,
             torch.zeros_like(action[:, 0], dtype=torch.bool),

@@ -16,11 +16,12 @@ class Segment:
     """One rollout segment: every array is (N, T, ...) with environments first."""
 
     data: dict[str, Tensor]
-    """Observations, actions, log-probs, values, rewards, dones, next states and windows."""
+    """Observations, actions, log-probs, rewards, dones, next states and windows; `value` once
+    `value_segment` has run."""
     prefix: object
     """The policy's detached recurrent state before the segment (a KV cache, or None)."""
-    last_value: Tensor
-    """V of the observation after the segment, (N,)."""
+    last_critic_obs: Tensor
+    """The critic's observation after the segment, (N, D)."""
     infos: list[dict] = field(default_factory=list)
     """The environment's per-step info mappings (for logging)."""
 
@@ -94,7 +95,6 @@ def collect(
         row.update(
             action=act.action,
             log_prob=act.log_prob,
-            value=act.value,
             mean=act.mean,
             log_std=act.log_std,
             reward=reward,
@@ -108,7 +108,16 @@ def collect(
         rows.append(row)
         infos.append(info)
         obs = next_obs
-    with torch.no_grad():
-        last_value = policy.critic(obs["critic"])
     data = {k: torch.stack([r[k] for r in rows], dim=1) for k in rows[0]}
-    return Segment(data, prefix, last_value, infos), obs
+    return Segment(data, prefix, obs["critic"], infos), obs
+
+
+@torch.no_grad()
+def value_segment(critic, seg: Segment) -> Tensor:
+    """V of every step, stored as `seg.data["value"]` (N, T); returns V after the segment (N,).
+
+    The critic does not steer the rollout, so it values the segment once, batched over all T
+    steps, before the update (at 64 envs, 0.8 ms per step of the rollout's loop otherwise).
+    """
+    seg.data["value"] = critic(seg.data["critic"])
+    return critic(seg.last_critic_obs)

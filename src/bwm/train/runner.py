@@ -20,7 +20,7 @@ from bwm.train import distributed as dist
 from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from bwm.train.rollout import Segment, as_obs_dict, collect, episode_sums
+from bwm.train.rollout import Segment, as_obs_dict, collect, episode_sums, value_segment
 
 
 class NonFiniteError(RuntimeError):
@@ -72,12 +72,14 @@ class Runner:
 
     # ---- one iteration -------------------------------------------------------------------
     def advantages(self, seg: Segment) -> tuple[Tensor, Tensor]:
-        """GAE with time-outs bootstrapped (a time-out is not a failure)."""
+        """Value the segment, then GAE with time-outs bootstrapped (a time-out is not a failure)."""
+        last_value = value_segment(self.policy.critic, seg)
         d, ppo = seg.data, self.cfg.ppo
+        _check_finite({"value": d["value"]}, f"values, iteration {self.iteration}", self.last_good)
         reward = d["reward"]
         if "time_out" in d:
             reward = reward + ppo.gamma * d["value"] * d["time_out"].to(reward.dtype)
-        return compute_gae(reward, d["value"], d["done"], seg.last_value, ppo.gamma, ppo.lam)
+        return compute_gae(reward, d["value"], d["done"], last_value, ppo.gamma, ppo.lam)
 
     def update(self, seg: Segment) -> dict[str, float]:
         """PPO epochs over environment minibatches; returns mean losses and statistics."""
@@ -145,7 +147,7 @@ class Runner:
             threads,
         )
         _check_finite(
-            {k: seg.data[k] for k in ("reward", "value", "state", "window")},
+            {k: seg.data[k] for k in ("reward", "state", "window")},
             f"rollout of iteration {self.iteration}",
             self.last_good,
         )
