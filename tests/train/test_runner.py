@@ -7,12 +7,16 @@ import dataclasses
 
 import pytest
 import torch
+from tests.conftest import standing_motion
 from tests.small_model import SMALL as _SMALL
 from tests.train.toy_env import CRITIC, ToyEnv
 
+from bwm.env.config import EnvCfg
+from bwm.env.env import TrackingEnv
 from bwm.train.config import PPOCfg, TrainCfg
 from bwm.train.factory import build_policy
 from bwm.train.rollout import collect, value_segment
+from bwm.train.run import build_runner
 from bwm.train.runner import NonFiniteError, Runner
 
 SMALL = dataclasses.replace(_SMALL, critic_hidden=(64, 64))
@@ -97,3 +101,25 @@ def test_nan_in_a_reward_stops_with_the_last_good_checkpoint(tmp_path):
         runner.learn()
     assert runner.iteration == 3
     assert (tmp_path / "run" / "model_000002.pt").is_file()
+
+
+def test_resume_with_the_tracking_env_equals_an_uninterrupted_run(tmp_path, g1):
+    motion = standing_motion(g1, num_frames=120)
+    ppo = PPOCfg(num_steps_per_env=8, num_epochs=1, num_minibatches=2)
+
+    def run(name: str, resume=None):
+        cfg = _cfg(tmp_path / name, num_envs=4, iterations=3, save_interval=1, ppo=ppo)
+        runner = build_runner(cfg, env=TrackingEnv(EnvCfg(), [motion], 4, seed=5))
+        if resume is not None:
+            runner.resume(resume)
+        runner.learn()
+        runner.env.close()
+        return runner
+
+    straight = run("a")
+    resumed = run("b", resume=tmp_path / "a" / "run" / "model_000001.pt")
+    assert torch.equal(_params(resumed), _params(straight))
+    logged = [{k: v for k, v in h.items() if not k.startswith("perf/")} for h in straight.history]
+    assert [
+        {k: v for k, v in h.items() if not k.startswith("perf/")} for h in resumed.history
+    ] == logged

@@ -21,6 +21,7 @@ from bwm.env.observations import (
     proprioception,
     reference_window_from_static,
 )
+from bwm.env.resume import env_state, load_env_state
 from bwm.env.sampling import MotionLibrary, MotionSampler, clips_from
 from bwm.env.state import BodyIndex, Observation, TrackState
 from bwm.env.terminations import deviation_terms, time_out
@@ -231,6 +232,14 @@ class TrackingEnv:
     def reference_state(self) -> TrackState:
         """The reference at each env's current frame (what rewards compare against)."""
         return self.lib.state(self.lib.global_frames(self.clip, self.frame))
+
+    def state_dict(self) -> dict | None:
+        """What a bit-for-bit resume needs (None on a simulator that cannot save its state)."""
+        return env_state(self)
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from `state_dict` (same config, corpus, env count and seed)."""
+        load_env_state(self, state)
 
     def close(self) -> None:
         """Release the simulator."""

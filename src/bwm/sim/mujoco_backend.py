@@ -32,6 +32,16 @@ def box_bounds(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.norm(half_extents, axis=-1), half_extents
 
 
+def _box_fields(geoms: np.ndarray, bvh: np.ndarray) -> tuple[tuple[str, np.ndarray], ...]:
+    """The model rows `set_boxes` writes."""
+    return (
+        ("geom_size", geoms),
+        ("geom_rbound", geoms),
+        ("geom_aabb", geoms),
+        ("bvh_aabb", bvh),
+    )
+
+
 class MujocoSim(StateViews):
     """`Sim` on MuJoCo C; tensors live on the CPU (moved to `device` if another is asked)."""
 
@@ -177,6 +187,49 @@ class MujocoSim(StateViews):
         """`mj_setConst` per model (it poses the data at qpos0: call before `set_state`)."""
         for m, d in zip(self.models, self.datas, strict=True):
             mujoco.mj_setConst(m, d)
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Everything a later `step` depends on that the scene and its seed do not fix.
+
+        Per environment: MuJoCo's integration state (time, qpos, qvel, act, ctrl, applied
+        forces, mocap poses, warmstart), the box slots' sizes (resized per episode), and the
+        exposed arrays as the last step left them (they are not recomputed on load: the sensors
+        were read inside that step).
+        """
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        m0 = self.models[0]
+        states = np.zeros((self.num_envs, mujoco.mj_stateSize(m0, spec)))
+        for i, (m, d) in enumerate(zip(self.models, self.datas, strict=True)):
+            mujoco.mj_getState(m, d, states[i], spec)
+        g, bvh = self._box_geoms, self._box_bvh
+        return {
+            "integration_state": states,
+            "ctrl": self._ctrl.copy(),
+            **{f"buf/{k}": v.copy() for k, v in self._buf.items()},
+            **{
+                f"model/{name}": np.stack([getattr(m, name)[rows] for m in self.models])
+                for name, rows in _box_fields(g, bvh)
+            },
+        }
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        """Restore `state_dict` into a simulator built from the same scene and env count."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        states = state["integration_state"]
+        if states.shape != (self.num_envs, mujoco.mj_stateSize(self.models[0], spec)):
+            raise ValueError(
+                f"saved simulator state has shape {states.shape}, this simulator needs "
+                f"({self.num_envs}, {mujoco.mj_stateSize(self.models[0], spec)}): resume with "
+                "the same number of environments and the same scene"
+            )
+        for name, rows in _box_fields(self._box_geoms, self._box_bvh):
+            for m, v in zip(self.models, state[f"model/{name}"], strict=True):
+                getattr(m, name)[rows] = v
+        for i, (m, d) in enumerate(zip(self.models, self.datas, strict=True)):
+            mujoco.mj_setState(m, d, states[i], spec)
+        self._ctrl[:] = state["ctrl"]
+        for k, v in self._buf.items():
+            v[:] = state[f"buf/{k}"]
 
     def _get(self, name: str) -> torch.Tensor:
         # Copies, so a caller may keep a tensor across steps (the buffers are overwritten).

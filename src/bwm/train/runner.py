@@ -279,8 +279,10 @@ class Runner:
     def resume(self, path: Path) -> None:
         """Continue the run saved in `path`.
 
-        Bit for bit when the environment can save its state (`state_dict`); otherwise the
-        weights, optimiser, learning rate and counters continue and every episode restarts.
+        Bit for bit when the environment saved its state (`TrackingEnv` on MuJoCo C does; on
+        MuJoCo Warp `state_dict` is None): then the episodes, the simulator, the policy's KV
+        cache and every random stream continue. Otherwise the weights, optimiser, learning rate
+        and counters continue and every episode restarts.
         """
         ck = load_checkpoint(path, self.device)
         self.policy.load_state_dict(ck["policy"])
