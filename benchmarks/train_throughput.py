@@ -5,7 +5,8 @@ GFLOP/s next to this machine's dense matmul GFLOP/s (measured here, same threads
 loop's env-steps/s, peak memory, and the stored KV prefix per environment.
 
 Env-only stepping (zero actions) and the rollout are timed in turn, each from fresh episodes;
-the rollout's share is the median of the per-iteration ratios. Usage:
+the rollout's share is the median of the per-iteration ratios (adjacent phases, so a machine
+whose speed drifts does not bias it), printed next to the ratio of the two medians. Usage:
 
     .venv/bin/python benchmarks/train_throughput.py [--num-envs 64] [--iterations 5]
 """
@@ -107,7 +108,10 @@ def main() -> None:
         f"{args.threads} threads, medians of {args.iterations}"
     )
     print(f"env only:                  {sps['env']:8.0f} env-steps/s")
-    print(f"rollout with policy:       {sps['rollout']:8.0f} env-steps/s  ({ratio:.0%} of env)")
+    print(
+        f"rollout with policy:       {sps['rollout']:8.0f} env-steps/s  ({ratio:.0%} of env: "
+        f"median of per-iteration ratios; ratio of the medians {sps['rollout'] / sps['env']:.0%})"
+    )
     print(
         f"update:                    {upd:8.2f} s/iteration, {flops / upd / 1e9:.1f} GFLOP/s "
         f"({flops / upd / 1e9 / peak:.0%} of the {peak:.1f} GFLOP/s matmul peak)"
