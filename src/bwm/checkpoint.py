@@ -33,8 +33,15 @@ def save_checkpoint(path: str | Path, payload: dict) -> Path:
     return atomic_write(path, lambda p: torch.save(payload, p))
 
 
-def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
-    """Read a checkpoint written by `save_checkpoint`; one clear error otherwise."""
+def load_checkpoint(
+    path: str | Path,
+    map_location: str | torch.device = "cpu",
+    keys: tuple[str, ...] = ("policy", "train_cfg"),
+) -> dict:
+    """Read a checkpoint written by `save_checkpoint`; one clear error otherwise.
+
+    `keys` must be in it: a run's checkpoint by default (a rank's part names its own).
+    """
     path = Path(path)
     if not path.is_file():
         raise BwmInputError(
@@ -46,6 +53,6 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise BwmInputError(
             path, f"not a readable checkpoint ({exc})", "use a file written by `bwm train`"
         ) from None
-    if not isinstance(payload, dict) or "policy" not in payload or "train_cfg" not in payload:
+    if not isinstance(payload, dict) or any(k not in payload for k in keys):
         raise BwmInputError(path, "not a bwm checkpoint", "use a file written by `bwm train`")
     return payload

@@ -23,6 +23,11 @@ from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, valu
 from bwm.train.rollout import Segment, as_obs_dict, collect, episode_sums, value_segment
 
 
+def rank_path(path: Path, rank: int) -> Path:
+    """Where rank `rank` keeps its part of checkpoint `path` (`model_000010.rank1.pt`)."""
+    return path.with_name(f"{path.stem}.rank{rank}{path.suffix}")
+
+
 class NonFiniteError(RuntimeError):
     """A tensor became NaN or inf; training stopped and the last good checkpoint is kept."""
 
@@ -246,19 +251,24 @@ class Runner:
                 self.save(self.cfg.out_dir / f"model_{self.iteration:06d}.pt")
         return self.history
 
+    def local_state(self) -> dict:
+        """This rank's part of the run: its environments, their episodes and its random streams."""
+        return {
+            "generator": self.generator.get_state(),
+            "rollout_state": self.policy.rollout_state(),
+            "obs": self.obs,
+            "episode_sums": self.episode_sums,
+            "env": self.env.state_dict() if hasattr(self.env, "state_dict") else None,
+        }
+
     def state(self) -> dict:
-        """Everything a bit-for-bit resume needs."""
-        env_state = self.env.state_dict() if hasattr(self.env, "state_dict") else None
+        """Everything a bit-for-bit resume needs (of rank 0's environments, under torchrun)."""
         return {
             "policy": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "lr": self.lr,
             "iteration": self.iteration,
-            "generator": self.generator.get_state(),
-            "rollout_state": self.policy.rollout_state(),
-            "obs": self.obs,
-            "episode_sums": self.episode_sums,
-            "env": env_state,
+            **self.local_state(),
             "history": self.history,
             "train_cfg": self.cfg,
             "train_cfg_dict": dataclasses.asdict(self.cfg),
@@ -267,8 +277,15 @@ class Runner:
         }
 
     def save(self, path: Path) -> Path | None:
-        """Write a checkpoint (rank 0 only) and a `latest.pt` beside it."""
+        """Write a checkpoint and a `latest.pt` beside it; returns the path on rank 0.
+
+        Under torchrun rank 0 writes the checkpoint and every other rank r writes its
+        `local_state` beside it (`<name>.rank<r>.pt`), so each rank resumes its own episodes.
+        """
         if dist.rank() != 0:
+            local = self.local_state()
+            for p in (path, path.parent / "latest.pt"):
+                save_checkpoint(rank_path(p, dist.rank()), local)
             return None
         payload = self.state()
         save_checkpoint(path, payload)
@@ -281,19 +298,27 @@ class Runner:
 
         Bit for bit when the environment saved its state (`TrackingEnv` on MuJoCo C does; on
         MuJoCo Warp `state_dict` is None): then the episodes, the simulator, the policy's KV
-        cache and every random stream continue. Otherwise the weights, optimiser, learning rate
-        and counters continue and every episode restarts.
+        cache and every random stream continue; under torchrun each rank reads its own
+        `<name>.rank<r>.pt`. Otherwise the weights, optimiser, learning rate and counters
+        continue, and every episode restarts (a rank without its file also keeps its own
+        random stream).
         """
         ck = load_checkpoint(path, self.device)
         self.policy.load_state_dict(ck["policy"])
         self.optimizer.load_state_dict(ck["optimizer"])
         self.lr, self.iteration, self.history = ck["lr"], ck["iteration"], ck["history"]
-        self.generator.set_state(ck["generator"])
-        if ck["env"] is not None and hasattr(self.env, "load_state_dict"):
-            self.env.load_state_dict(ck["env"])
-            self.policy.load_rollout_state(ck["rollout_state"])
-            self.obs = ck["obs"]
-            self.episode_sums = ck.get("episode_sums", self._zero_episode_sums())
+        local = ck
+        if dist.rank() != 0:
+            mine = rank_path(Path(path), dist.rank())
+            keys = ("generator", "env")
+            local = load_checkpoint(mine, self.device, keys) if mine.is_file() else None
+        if local is not None:
+            self.generator.set_state(local["generator"])
+        if local is not None and local["env"] is not None and hasattr(self.env, "load_state_dict"):
+            self.env.load_state_dict(local["env"])
+            self.policy.load_rollout_state(local["rollout_state"])
+            self.obs = local["obs"]
+            self.episode_sums = local.get("episode_sums", self._zero_episode_sums())
         else:
             # The saved observation belongs to an environment state we cannot restore: start
             # fresh episodes (their episode_start flags also reset the policy's history).
