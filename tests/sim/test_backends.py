@@ -135,3 +135,23 @@ def test_cuda_graph_matches_mujoco(scene, mujoco_sim):
             s.step(targets.to(s.device))
     diff = (sim.xpos.cpu() - mujoco_sim.xpos)[:, 1:31].abs().max()
     assert diff < 1e-3
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "warp"])
+def test_saved_state_continues_bit_for_bit(scene, backend):
+    if backend == "warp":
+        pytest.importorskip("mujoco_warp")
+    first, second = (make_sim(scene.robot, 2, backend=backend, scene=scene) for _ in range(2))
+    targets = _start(first, scene, box_env=0)  # env 0 stands on a resized box slot
+    gen = torch.Generator().manual_seed(0)
+    moves = [targets + 0.2 * torch.randn(targets.shape, generator=gen) for _ in range(20)]
+    for m in moves[:10]:
+        first.step(m)
+    second.load_state_dict(first.state_dict())
+    for m in moves[10:]:
+        first.step(m)
+        second.step(m)
+        for name in ("qpos", "qvel", "xpos", "xquat", "cvel", "sensordata"):
+            assert torch.equal(getattr(first, name), getattr(second, name)), name
+    first.close()
+    second.close()

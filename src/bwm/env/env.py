@@ -234,7 +234,7 @@ class TrackingEnv:
         return self.lib.state(self.lib.global_frames(self.clip, self.frame))
 
     def state_dict(self) -> dict | None:
-        """What a bit-for-bit resume needs (None on a simulator that cannot save its state)."""
+        """What a bit-for-bit resume needs (None if the simulator cannot save its state)."""
         return env_state(self)
 
     def load_state_dict(self, state: dict) -> None:

@@ -17,7 +17,7 @@ def _tensors(obj) -> dict[str, torch.Tensor]:
 
 
 def env_state(env) -> dict | None:
-    """The state of `env`, or None when its simulator cannot save its own (MuJoCo Warp)."""
+    """The state of `env`, or None when its simulator cannot save its own."""
     sim_state = getattr(env.sim, "state_dict", None)
     if sim_state is None:
         return None

@@ -26,6 +26,13 @@ from bwm.sim.scene import SceneModel
 
 _EXPANDED = ("geom_size", "geom_rbound", "geom_aabb", *MODEL_FIELDS)
 
+# What MuJoCo C's mjSTATE_INTEGRATION holds, plus the arrays `StateViews` exposes.
+_STATE = (
+    "time", "qpos", "qvel", "act", "history", "qacc_warmstart", "ctrl", "qfrc_applied",
+    "xfrc_applied", "eq_active", "mocap_pos", "mocap_quat", "userdata",
+    "xpos", "xquat", "xmat", "cvel", "subtree_com", "sensordata",
+)  # fmt: skip
+
 
 class WarpSim(StateViews):
     """`Sim` on MuJoCo Warp; tensors live on `device` ("cpu" or "cuda:N")."""
@@ -173,6 +180,32 @@ class WarpSim(StateViews):
         """`set_const` on every world (poses the data at qpos0: call before `set_state`)."""
         with wp.ScopedDevice(self._wp_device):
             mjwarp.set_const(self._sim.wp_model, self._sim.wp_data)
+        self._sync_out()
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Every world's integration state, exposed arrays and per-world model fields.
+
+        A step after `load_state_dict` equals the original's bit for bit on Warp's CPU device
+        (tested); on CUDA that is as exact as Warp's kernels are run to run (not checked here).
+        """
+        self._sync_out()
+        data = {f"data/{k}": torch.as_tensor(getattr(self._d, k)).clone() for k in _STATE}
+        model = {f"model/{k}": torch.as_tensor(getattr(self._m, k)).clone() for k in _EXPANDED}
+        return data | model
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore `state_dict` in place (the captured graph keeps reading the same arrays)."""
+        qpos = state["data/qpos"]
+        if qpos.shape != torch.as_tensor(self._d.qpos).shape:
+            raise ValueError(
+                f"saved simulator state holds {qpos.shape[0]} worlds, this simulator "
+                f"{self.num_envs}: resume with the same number of environments and scene"
+            )
+        self._sync_in()
+        for key, value in state.items():
+            kind, name = key.split("/", 1)
+            target = self._d if kind == "data" else self._m
+            getattr(target, name)[:] = value.to(self.device)
         self._sync_out()
 
     def _get(self, name: str) -> torch.Tensor:

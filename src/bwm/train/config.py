@@ -87,7 +87,7 @@ class TrainCfg:
     out_dir: Path = Path("runs/bwm")
     """Checkpoints and TensorBoard logs go here."""
     resume: Path | None = None
-    """Checkpoint to continue exactly where it stopped (bit for bit on the mujoco backend)."""
+    """Checkpoint to continue exactly where it stopped (bit for bit on the CPU)."""
     init_from: Path | None = None
     """Checkpoint whose weights initialise a new run (fine-tuning)."""
     save_interval: int = 50

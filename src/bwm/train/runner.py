@@ -296,9 +296,9 @@ class Runner:
     def resume(self, path: Path) -> None:
         """Continue the run saved in `path`.
 
-        Bit for bit when the environment saved its state (`TrackingEnv` on MuJoCo C does; on
-        MuJoCo Warp `state_dict` is None): then the episodes, the simulator, the policy's KV
-        cache and every random stream continue; under torchrun each rank reads its own
+        When the environment saved its state (`TrackingEnv` does) the episodes, the simulator,
+        the policy's KV cache and every random stream continue, bit for bit on the CPU (tested
+        on both backends; on a GPU not checked). Under torchrun each rank reads its own
         `<name>.rank<r>.pt`. Otherwise the weights, optimiser, learning rate and counters
         continue, and every episode restarts (a rank without its file also keeps its own
         random stream).
