@@ -307,11 +307,18 @@ class Runner:
         self.policy.load_state_dict(ck["policy"])
         self.optimizer.load_state_dict(ck["optimizer"])
         self.lr, self.iteration, self.history = ck["lr"], ck["iteration"], ck["history"]
-        local = ck
-        if dist.rank() != 0:
-            mine = rank_path(Path(path), dist.rank())
-            keys = ("generator", "env")
-            local = load_checkpoint(mine, self.device, keys) if mine.is_file() else None
+        self._load_local(self._local_checkpoint(Path(path), ck))
+        self.last_good = Path(path)
+
+    def _local_checkpoint(self, path: Path, ck: dict) -> dict | None:
+        """Rank 0's part is in the checkpoint, rank r's in `<name>.rank<r>.pt` (None: absent)."""
+        if dist.rank() == 0:
+            return ck
+        mine = rank_path(path, dist.rank())
+        return load_checkpoint(mine, self.device, ("generator", "env")) if mine.is_file() else None
+
+    def _load_local(self, local: dict | None) -> None:
+        """Continue this rank's episodes and random stream from `local`, or start fresh ones."""
         if local is not None:
             self.generator.set_state(local["generator"])
         if local is not None and local["env"] is not None and hasattr(self.env, "load_state_dict"):
@@ -324,7 +331,6 @@ class Runner:
             # fresh episodes (their episode_start flags also reset the policy's history).
             self.obs = as_obs_dict(self.env.reset())
             self.episode_sums = self._zero_episode_sums()
-        self.last_good = Path(path)
 
     def init_from(self, path: Path) -> None:
         """Start from another run's weights (fine-tuning); everything else is fresh."""
