@@ -9,6 +9,7 @@ the rollout's share is the median of the per-iteration ratios (adjacent phases, 
 whose speed drifts does not bias it), printed next to the ratio of the two medians. Usage:
 
     .venv/bin/python benchmarks/train_throughput.py [--num-envs 64] [--iterations 5]
+    .venv/bin/python benchmarks/train_throughput.py --sim warp --device cuda --num-envs 4096
 """
 
 from __future__ import annotations
@@ -31,14 +32,23 @@ from bwm.train.rollout import as_obs_dict
 from bwm.train.run import build_runner
 
 
-def matmul_gflops(n: int = 1024, repeats: int = 20) -> float:
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def clock(device: torch.device) -> float:
+    """Wall time after the device has finished the work queued so far."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter()
+
+
+def matmul_gflops(device: torch.device, n: int = 1024, repeats: int = 20) -> float:
+    """Dense float32 matmul rate on `device` (the update's dtype)."""
+    n = n if device.type == "cpu" else 8192
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
     a @ b
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock(device)
         a @ b
-        times.append(time.perf_counter() - t)
+        times.append(clock(device) - t)
     return 2 * n**3 / statistics.median(times) / 1e9
 
 
@@ -60,6 +70,8 @@ def main() -> None:
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--iterations", type=int, default=5)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--sim", default="mujoco", choices=("mujoco", "warp"))
+    p.add_argument("--device", default="cpu", help="cpu, or cuda for the warp backend on a GPU")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     cfg = TrainCfg(
@@ -70,19 +82,23 @@ def main() -> None:
         save_interval=10**6,
         progress=False,
         num_threads=args.threads,
+        sim=args.sim,
+        device=args.device,
     )
     runner = build_runner(cfg)
     steps = cfg.ppo.num_steps_per_env * cfg.num_envs
-    peak = matmul_gflops()
+    device = torch.device(args.device)
+    peak = matmul_gflops(device)
 
     def step_env(actions) -> float:
         runner.obs = as_obs_dict(runner.env.reset())  # each phase starts from fresh episodes
-        t = time.perf_counter()
+        t = clock(device)
         for action in actions:
             runner.env.step(action)
-        return time.perf_counter() - t
+        return clock(device) - t
 
-    zero = [torch.zeros(cfg.num_envs, cfg.model.action_dim)] * cfg.ppo.num_steps_per_env
+    zero = [torch.zeros(cfg.num_envs, cfg.model.action_dim, device=device)]
+    zero *= cfg.ppo.num_steps_per_env
     seg = runner.collect()  # warm-up
     times = {k: [] for k in ("env", "rollout", "update", "loop")}
     for _ in range(args.iterations):
@@ -90,15 +106,15 @@ def main() -> None:
         times["env"].append(step_env(zero))
         runner.obs = as_obs_dict(runner.env.reset())
         torch.set_num_threads(args.threads)
-        t = time.perf_counter()
+        t = clock(device)
         seg = runner.collect()
-        times["rollout"].append(time.perf_counter() - t)
-        t = time.perf_counter()
+        times["rollout"].append(clock(device) - t)
+        t = clock(device)
         runner.update(seg)
-        times["update"].append(time.perf_counter() - t)
-        t = time.perf_counter()
+        times["update"].append(clock(device) - t)
+        t = clock(device)
         runner.iterate()
-        times["loop"].append(time.perf_counter() - t)
+        times["loop"].append(clock(device) - t)
     sps = {k: steps / statistics.median(v) for k, v in times.items()}
     ratio = statistics.median(e / r for e, r in zip(times["env"], times["rollout"], strict=True))
     flops = update_flops(runner, seg)
@@ -119,6 +135,9 @@ def main() -> None:
     print(f"whole loop:                {sps['loop']:8.0f} env-steps/s")
     peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     print(f"peak memory:               {peak_gb:.2f} GB")
+    if device.type == "cuda":
+        gpu_gb = torch.cuda.max_memory_allocated(device) / 1e9
+        print(f"peak GPU memory:           {gpu_gb:.2f} GB (torch's allocator)")
     if seg.prefix is not None:
         per_env = seg.prefix.nbytes() / cfg.num_envs
         print(
