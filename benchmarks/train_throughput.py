@@ -39,9 +39,8 @@ def clock(device: torch.device) -> float:
     return time.perf_counter()
 
 
-def matmul_gflops(device: torch.device, n: int = 1024, repeats: int = 20) -> float:
-    """Dense float32 matmul rate on `device` (the update's dtype)."""
-    n = n if device.type == "cpu" else 8192
+def matmul_gflops(device: torch.device, n: int, repeats: int = 20) -> float:
+    """Dense float32 (n, n) matmul rate on `device` (the update's dtype)."""
     a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
     a @ b
     times = []
@@ -88,7 +87,7 @@ def main() -> None:
     runner = build_runner(cfg)
     steps = cfg.ppo.num_steps_per_env * cfg.num_envs
     device = torch.device(args.device)
-    peak = matmul_gflops(device)
+    peak = matmul_gflops(device, 1024 if device.type == "cpu" else 8192)  # GPUs need size
 
     def step_env(actions) -> float:
         runner.obs = as_obs_dict(runner.env.reset())  # each phase starts from fresh episodes

@@ -54,26 +54,21 @@ def average_gradients(module: nn.Module) -> None:
             p.grad.div_(n)
 
 
-def mean(x: Tensor) -> Tensor:
-    """Mean of a scalar over ranks."""
-    if not is_distributed():
-        return x
+def _sum(x: Tensor) -> Tensor:
+    """A detached copy of x summed over ranks."""
     y = x.detach().clone()
     tdist.all_reduce(y, op=tdist.ReduceOp.SUM)
-    return y / world_size()
+    return y
+
+
+def mean(x: Tensor) -> Tensor:
+    """Mean of a scalar over ranks."""
+    return _sum(x) / world_size() if is_distributed() else x
 
 
 def sum_fn():
     """A function summing a tensor over ranks, or None without a group."""
-    if not is_distributed():
-        return None
-
-    def reduce(x: Tensor) -> Tensor:
-        y = x.detach().clone()
-        tdist.all_reduce(y, op=tdist.ReduceOp.SUM)
-        return y
-
-    return reduce
+    return _sum if is_distributed() else None
 
 
 def barrier() -> None:

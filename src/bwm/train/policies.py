@@ -4,8 +4,8 @@ Both expose the same three calls. `act` runs one rollout step for all environmen
 whatever recurrent state the policy has; `prefix` returns that state, detached, at the start of
 a segment; `evaluate` recomputes a whole stored segment for a subset of environments, with
 gradients, attached to that prefix, and returns what the PPO loss needs plus the auxiliary
-losses. Their `critic` module values the privileged observation; the rollout calls it once over
-the collected segment rather than at every step.
+losses. Their `critic` module values the privileged observation; the runner calls it once over
+the collected segment, before the update, rather than at every rollout step.
 """
 
 from __future__ import annotations
