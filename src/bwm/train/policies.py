@@ -39,6 +39,8 @@ class Act(NamedTuple):
     """Action log-std, (N, A)."""
     fired: Tensor
     """The deployment filter fired, bool (N,) (always False in training, R_safe = inf)."""
+    extras: dict[str, Tensor] | None = None
+    """Further per-step tensors the collector stores by name (distillation's teacher labels)."""
 
 
 class Evaluation(NamedTuple):

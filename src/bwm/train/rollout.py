@@ -103,6 +103,7 @@ def collect(
             next_state=next_obs["state"],
             next_window=next_obs["window"],
         )
+        row.update(act.extras or {})
         if "time_out" in info:
             row["time_out"] = info["time_out"]
         rows.append(row)

@@ -1,0 +1,184 @@
+"""DAgger distillation: it learns a scripted teacher, its schedules, resume, teacher choice,
+and its checkpoints load wherever a `bwm train` checkpoint does."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+from tests.conftest import standing_motion
+from tests.small_model import SMALL as _SMALL
+from tests.train.toy_env import ACTION, ToyEnv
+
+from bwm.env.config import EnvCfg
+from bwm.env.env import TrackingEnv
+from bwm.train.distill import DistillRunner, as_observation, imitation_losses, score_teachers
+from bwm.train.distill_config import DistillCfg, beta_at, learning_rate_at
+from bwm.train.distill_run import build_distill_runner
+
+SMALL = dataclasses.replace(_SMALL, critic_hidden=(64, 64))
+
+
+class CopyTarget:
+    """Scripted teacher of the toy task: the target hidden in the clean window."""
+
+    name = "copy"
+
+    def reset(self, mask):
+        pass
+
+    def act(self, obs, robot, ref):
+        return obs.window_clean[:, :ACTION].clone()
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, state):
+        pass
+
+
+class Constant:
+    """Scripted teacher that always outputs one action (zero: hold the default pose)."""
+
+    def __init__(self, name: str, value: float) -> None:
+        self.name, self.value = name, value
+
+    def reset(self, mask):
+        pass
+
+    def act(self, obs, robot, ref):
+        return torch.full((obs.state.shape[0], ACTION), self.value)
+
+
+def _cfg(tmp_path, **kw) -> DistillCfg:
+    base = dict(
+        teachers=("copy",),
+        num_envs=8,
+        iterations=4,
+        steps_per_env=12,
+        num_epochs=2,
+        num_minibatches=2,
+        learning_rate=3e-3,
+        final_learning_rate=3e-4,
+        beta_decay=0.8,
+        seed=3,
+        out_dir=tmp_path / "run",
+        save_interval=2,
+        model=SMALL,
+        mlp_hidden=(64, 64),
+        progress=False,
+        num_threads=1,
+    )
+    base.update(kw)
+    return DistillCfg(**base)
+
+
+def _runner(cfg, env=None) -> DistillRunner:
+    return build_distill_runner(cfg, env or ToyEnv(cfg.num_envs, seed=cfg.seed), [CopyTarget()])
+
+
+def _params(runner) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in runner.policy.parameters()])
+
+
+def test_beta_follows_ross_et_al_p_to_the_i(tmp_path):
+    cfg = _cfg(tmp_path, beta_start=1.0, beta_decay=0.5, beta_min=0.1)
+    assert [beta_at(cfg, i) for i in range(5)] == [1.0, 0.5, 0.25, 0.125, 0.1]
+    assert beta_at(_cfg(tmp_path, beta_start=0.0), 0) == 0.0
+
+
+def test_learning_rate_decays_by_a_cosine_to_its_final_value(tmp_path):
+    cfg = _cfg(tmp_path, iterations=5, learning_rate=1e-3, final_learning_rate=1e-4)
+    lrs = [learning_rate_at(cfg, i) for i in range(5)]
+    mid = 1e-4 + 0.9e-3 * 0.5 * (1 + math.cos(math.pi / 4))
+    assert lrs[0] == pytest.approx(1e-3) and lrs[4] == pytest.approx(1e-4)
+    assert lrs[1] == pytest.approx(mid) and lrs[2] == pytest.approx(5.5e-4)
+
+
+def test_imitation_losses_are_the_mse_and_the_detached_gaussian_nll():
+    mean = torch.tensor([[0.0, 1.0]], requires_grad=True)
+    log_std = torch.tensor([[0.0, math.log(2.0)]], requires_grad=True)
+    target = torch.tensor([[1.0, 3.0]])
+    mse, nll = imitation_losses(mean, log_std, target)
+    assert float(mse) == pytest.approx(1.0 + 4.0)
+    want = 0.5 * 1.0 + (0.5 * 1.0 + math.log(2.0)) + math.log(2 * math.pi)
+    assert float(nll) == pytest.approx(want)
+    nll.backward()
+    assert mean.grad is None or torch.all(mean.grad == 0)
+    assert log_std.grad is not None
+
+
+@pytest.mark.parametrize(
+    ("policy", "ratio"), [("mlp", 0.5), pytest.param("bwm", 0.8, marks=pytest.mark.slow)]
+)
+def test_dagger_learns_a_scripted_teacher(tmp_path, policy, ratio):
+    cfg = _cfg(
+        tmp_path,
+        policy=policy,
+        num_envs=32,
+        iterations=30,
+        save_interval=30,
+        num_epochs=8,
+        num_minibatches=1,
+        learning_rate=2e-3,
+        final_learning_rate=2e-3,
+        beta_start=0.5,
+    )
+    history = _runner(cfg).learn()
+    mse = [h["loss/action_mse"] for h in history]
+    assert sum(mse[-5:]) < ratio * sum(mse[:5])
+    # beta fell to 0.5 * 0.8^29: the student drives, and its own states are labelled.
+    assert history[-1]["distill/teacher_share"] < 0.05
+    assert history[-1]["distill/on_policy_mse"] < ratio * mse[0]
+
+
+def test_world_model_terms_are_trained_only_when_on(tmp_path):
+    on = _runner(_cfg(tmp_path / "on")).learn()
+    off = _runner(_cfg(tmp_path / "off", world_model_losses=False)).learn()
+    assert all(h["loss/aux_total"] > 0 for h in on)
+    assert all(h["loss/aux_total"] == 0 for h in off)
+    assert all(h["loss/next_state"] > 0 for h in off)  # still measured, with weight 0
+
+
+def test_resume_equals_an_uninterrupted_run(tmp_path):
+    straight = _runner(_cfg(tmp_path / "a"))
+    straight.learn()
+    resumed = _runner(_cfg(tmp_path / "b", resume=tmp_path / "a" / "run" / "model_000002.pt"))
+    assert resumed.iteration == 2 and resumed.samples == 2 * 8 * 12
+    resumed.learn()
+    assert resumed.iteration == 4
+    assert torch.equal(_params(resumed), _params(straight))
+
+
+def test_checkpoint_loads_in_eval_deploy_and_train(tmp_path):
+    from bwm.deploy.checkpoint import load_bwm
+    from bwm.eval.policy import load_eval_policy
+    from bwm.train.config import TrainCfg
+    from bwm.train.run import build_runner
+
+    runner = _runner(_cfg(tmp_path, iterations=2))
+    runner.learn()
+    path = tmp_path / "run" / "latest.pt"
+    policy = load_eval_policy(path, 8)
+    obs = ToyEnv(8, seed=1).reset()
+    action, _, _ = policy.act(as_observation(obs))
+    with torch.no_grad():
+        expected = runner.policy.model.step(
+            obs["state"], obs["prev_action"], runner.policy.model.encode(obs["window"])
+        )[0].action_mean
+    torch.testing.assert_close(action, expected)
+    assert isinstance(load_bwm(path), torch.nn.Module)
+    cfg = TrainCfg(num_envs=8, iterations=0, model=SMALL, out_dir=tmp_path / "ft", init_from=path)
+    ft = build_runner(cfg, env=ToyEnv(8, seed=0))
+    assert torch.equal(_params(ft), _params(runner))
+
+
+def test_per_clip_teacher_is_the_one_with_the_higher_tracking_reward(g1):
+    clip = standing_motion(g1, num_frames=80, wiggle_rad=0.0, yaw_rate_rad_s=0.0)
+    env = TrackingEnv(EnvCfg(), [clip, clip], 2, seed=0)
+    scores = score_teachers(env, [Constant("flail", 4.0), Constant("hold", 0.0)], 60)
+    env.close()
+    assert scores.shape == (2, 2)
+    assert torch.all(scores[:, 1] > scores[:, 0])
