@@ -28,6 +28,9 @@ register_command("demo", "bwm.cli.demo", "demo", "Run the whole pipeline on the 
 register_command(
     "data samples", "bwm.cli.data", "samples", "Fetch and import the real sample clips."
 )
+register_command(
+    "data peers", "bwm.cli.data", "peers", "Fetch the released peer policies (holosoma ONNX)."
+)
 register_command("motion info", "bwm.cli.motion", "info", "Summarise and validate motion files.")
 register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
 register_command("train", "bwm.cli.train", "train", "Train a policy with sequence-level PPO.")

@@ -1,4 +1,4 @@
-"""`bwm data ...`: sample data."""
+"""`bwm data ...`: sample data and peer networks."""
 
 from __future__ import annotations
 
@@ -17,4 +17,20 @@ def samples(root: Path | None = None) -> int:
     corpus = fetch_samples(root)
     print(corpus_table(corpus))
     print(f"manifest: {corpus.root / 'manifest.json'}")
+    return 0
+
+
+def peers(root: Path | None = None, wheel: Path | None = None) -> int:
+    """Fetch the released peer networks (holosoma's G1 trackers and walkers, ONNX) into the cache.
+
+    Args:
+        root: Cache folder (default: $BWM_CACHE or ~/.cache/bwm); the files go to ROOT/peers.
+        wheel: A local copy of the holosoma-inference 0.1.3 wheel (else it is downloaded).
+    """
+    from bwm.eval.peers.files import HOLOSOMA_LICENCE, HOLOSOMA_WHEEL, fetch_peers
+
+    paths = fetch_peers(root, wheel)
+    for p in paths:
+        print(f"{p}  ({p.stat().st_size / 1e6:.1f} MB)")
+    print(f"from {HOLOSOMA_WHEEL}, licence {HOLOSOMA_LICENCE}")
     return 0
