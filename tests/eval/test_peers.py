@@ -152,7 +152,7 @@ def test_motion_command_is_one_step_old(g1, wbt_path, shuffled):
     robot = track_state(g1, 1, 0)
     refs = [track_state(g1, 1, 10 + k) for k in range(4)]
     seen = [split(peer.observation(observation(1), robot, r)) for r in refs]
-    for k, r in enumerate(refs):
+    for k in range(len(refs)):
         fed = refs[max(k - 1, 0)]  # frame k-1 at call k, frame 0 at the first call
         cmd = torch.cat([fed.joint_pos[:, shuffled], fed.joint_vel[:, shuffled]], 1)
         torch.testing.assert_close(seen[k]["motion_command"], cmd)
