@@ -14,7 +14,7 @@ import pytest
 import torch
 from tests.eval.peer_nets import loco_stand_in, wbt_stand_in
 
-from bwm.env.tmath import quat_mul, quat_to_mat, yaw_quat
+from bwm.env.tmath import quat_conj, quat_mul, quat_to_mat, yaw_quat
 from bwm.errors import BwmInputError
 from bwm.eval.peers import get_peer, is_peer_name, to_bwm_action
 from bwm.eval.peers.base import HoldPeer, from_bwm_action
@@ -26,8 +26,8 @@ from bwm.eval.peers.holosoma_wbt import (
     HolosomaWbt,
     concat_alphabetical,
     embedded_motion,
+    mat_yaw,
     motion_ref_ori_b,
-    quat_yaw,
 )
 
 J, L = 29, 14
@@ -110,6 +110,20 @@ def loco_path(g1, shuffled, tmp_path_factory):
     return loco_stand_in(tmp_path_factory.mktemp("loco") / "loco.onnx", names, np.ones(J))
 
 
+def quat_yaw(q: torch.Tensor) -> torch.Tensor:
+    """ZYX yaw from the quaternion, as holosoma's quat_to_rpy computes it."""
+    w, x, y, z = q.unbind(-1)
+    return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def reference_ori_b(q_robot, q_ref, psi_r0, psi_m0) -> torch.Tensor:
+    """holosoma's formula with quaternions: mat(conj(q_r) q_m)[:, :2], row-major."""
+    q_r = quat_mul(yaw_quat(-psi_r0), q_robot)
+    q_m = quat_mul(yaw_quat(-psi_m0), q_ref)
+    m = quat_to_mat(quat_mul(quat_conj(q_r), q_m))
+    return m[..., :2].reshape(-1, 6)
+
+
 def split(x: torch.Tensor) -> dict[str, torch.Tensor]:
     return {k: x[:, s] for k, s in SLICES.items()}
 
@@ -156,7 +170,7 @@ def test_motion_command_is_one_step_old(g1, wbt_path, shuffled):
         fed = refs[max(k - 1, 0)]  # frame k-1 at call k, frame 0 at the first call
         cmd = torch.cat([fed.joint_pos[:, shuffled], fed.joint_vel[:, shuffled]], 1)
         torch.testing.assert_close(seen[k]["motion_command"], cmd)
-        ori = motion_ref_ori_b(
+        ori = reference_ori_b(
             robot.body_quat_w[:, peer.torso],
             fed.body_quat_w[:, peer.torso],
             quat_yaw(robot.body_quat_w[:, peer.torso]),
@@ -170,20 +184,35 @@ def test_orientation_term_by_hand():
     # Robot torso upright facing +x; reference pitched by 0.3 rad: R = Ry(0.3).
     a = 0.3
     got = motion_ref_ori_b(
-        axis_quat(2, 0.0)[None], axis_quat(1, a)[None], torch.zeros(1), torch.zeros(1)
+        quat_to_mat(axis_quat(2, 0.0))[None],
+        quat_to_mat(axis_quat(1, a))[None],
+        torch.zeros(1),
+        torch.zeros(1),
     )
     c, s = math.cos(a), math.sin(a)
     torch.testing.assert_close(got, torch.tensor([[c, 0.0, 0.0, 1.0, -s, 0.0]]))
     # Start headings: a reference turned by 1 rad about z from its own start reads as upright.
     got = motion_ref_ori_b(
-        axis_quat(2, 0.0)[None], axis_quat(2, 1.0)[None], torch.zeros(1), torch.ones(1)
+        quat_to_mat(axis_quat(2, 0.0))[None],
+        quat_to_mat(axis_quat(2, 1.0))[None],
+        torch.zeros(1),
+        torch.ones(1),
     )
     torch.testing.assert_close(got, torch.tensor([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]]))
 
 
-def test_quat_yaw_is_zyx_yaw():
+def test_yaw_is_zyx_yaw():
     q = quat_mul(axis_quat(2, 0.7), quat_mul(axis_quat(1, 0.4), axis_quat(0, -0.9)))
+    torch.testing.assert_close(mat_yaw(quat_to_mat(q)), torch.tensor(0.7))
     torch.testing.assert_close(quat_yaw(q), torch.tensor(0.7))
+
+
+def test_matrix_form_is_holosomas_quaternion_formula(g1):
+    s = track_state(g1, 5, 4)
+    q_robot, q_ref = s.body_quat_w[:, 0], s.body_quat_w[:, 1]
+    psi_r0, psi_m0 = torch.tensor([0.1, -2, 3, 0.5, 1]), torch.tensor([1.0, 2, -3, 0, 0.2])
+    got = motion_ref_ori_b(quat_to_mat(q_robot), quat_to_mat(q_ref), psi_r0, psi_m0)
+    torch.testing.assert_close(got, reference_ori_b(q_robot, q_ref, psi_r0, psi_m0))
 
 
 @pytest.mark.parametrize(("yaw_robot", "yaw_ref"), [(0.8, 0.8), (1.3, -2.0)])
@@ -216,6 +245,7 @@ def test_orientation_is_the_torsos(g1, wbt_path):
     got = split(peer.observation(observation(2, start=True), pelvis_turned, ref))
     torch.testing.assert_close(got["motion_ref_ori_b"], base)
     robot.body_quat_w[:, peer.torso] = axis_quat(0, 1.0)
+    robot.body_mat_w = quat_to_mat(robot.body_quat_w)
     got = split(peer.observation(observation(2, start=True), robot, ref))
     assert not torch.allclose(got["motion_ref_ori_b"], base)
 
@@ -337,6 +367,7 @@ def test_velocity_command_in_the_reference_heading(g1):
     ref = track_state(g1, 1, 0)
     r = ref.root_index
     ref.body_quat_w[:, r] = axis_quat(2, math.pi / 2)  # facing world +y
+    ref.body_mat_w = quat_to_mat(ref.body_quat_w)
     ref.body_lin_vel_w[:, r] = torch.tensor([0.0, 0.5, 0.2])
     ref.body_ang_vel_w[:, r] = torch.tensor([0.1, 0.2, 0.3])
     lin, yaw_rate = velocity_command(ref)

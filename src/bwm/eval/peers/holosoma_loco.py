@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from bwm.env.tmath import mat_apply_inv, mat_down, quat_apply_inv, yaw_quat
+from bwm.env.tmath import mat_apply_inv, mat_down
 from bwm.eval.peers.base import (
     ObservationLike,
     TrackStateLike,
@@ -29,7 +29,7 @@ from bwm.eval.peers.base import (
     to_bwm_action,
 )
 from bwm.eval.peers.files import LOCO_PPO, peer_path
-from bwm.eval.peers.holosoma_wbt import concat_alphabetical, quat_yaw
+from bwm.eval.peers.holosoma_wbt import concat_alphabetical, mat_yaw, yaw_mat
 from bwm.eval.peers.runtime import BatchedOnnx
 from bwm.robots import Robot
 
@@ -71,8 +71,8 @@ def advance_phase(
 def velocity_command(ref: TrackStateLike) -> tuple[Tensor, Tensor]:
     """The reference root's (vx, vy) in its heading frame (B, 2) and yaw rate (B, 1)."""
     root = ref.root_index
-    heading = yaw_quat(quat_yaw(ref.body_quat_w[:, root]))
-    lin = quat_apply_inv(heading, ref.body_lin_vel_w[:, root])
+    heading = yaw_mat(mat_yaw(ref.body_mat_w[:, root]))
+    lin = mat_apply_inv(heading, ref.body_lin_vel_w[:, root])
     return lin[:, :2], ref.body_ang_vel_w[:, root, 2:3]
 
 

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from bwm.env.tmath import mat_apply_inv, quat_conj, quat_mul, quat_to_mat, yaw_quat
+from bwm.env.tmath import mat_apply_inv
 from bwm.eval.peers.base import (
     ObservationLike,
     TrackStateLike,
@@ -60,34 +60,37 @@ EFFORT_FRACTION = 0.25
 """s = 0.25 effort / kp: a full-scale action spends a quarter of the effort limit."""
 
 
-def quat_yaw(q: Tensor) -> Tensor:
-    """ZYX yaw of quaternions w, x, y, z (..., 4) -> (...)."""
-    w, x, y, z = q.unbind(-1)
-    return torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+def mat_yaw(m: Tensor) -> Tensor:
+    """ZYX yaw of rotation matrices (..., 3, 3) -> (...): atan2(R10, R00)."""
+    return torch.atan2(m[..., 1, 0], m[..., 0, 0])
 
 
-def remove_yaw(q: Tensor, yaw: Tensor) -> Tensor:
-    """yaw(-yaw) * q: the heading `yaw` (...) taken out of orientations q (..., 4)."""
-    return quat_mul(yaw_quat(-yaw), q)
+def yaw_mat(yaw: Tensor) -> Tensor:
+    """Rotation matrices (..., 3, 3) about z by `yaw` (...)."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    o, z = torch.ones_like(yaw), torch.zeros_like(yaw)
+    return torch.stack([c, -s, z, s, c, z, z, z, o], -1).reshape(*yaw.shape, 3, 3)
 
 
 def motion_ref_ori_b(
-    robot_quat_w: Tensor, ref_quat_w: Tensor, robot_yaw0: Tensor, ref_yaw0: Tensor
+    robot_mat_w: Tensor, ref_mat_w: Tensor, robot_yaw0: Tensor, ref_yaw0: Tensor
 ) -> Tensor:
     """The reference orientation in the robot's frame, each with its start heading removed.
 
+    holosoma writes it with quaternions: q_r = yaw(-psi_r0) q_robot, q_m = yaw(-psi_m0) q_ref,
+    R = mat(conj(q_r) q_m). As matrices that is R_robot^T Rz(psi_r0 - psi_m0) R_ref, which
+    costs two small matmuls.
+
     Args:
-        robot_quat_w: Robot torso orientation (B, 4).
-        ref_quat_w: Reference torso orientation (B, 4).
+        robot_mat_w: Robot torso orientation (B, 3, 3).
+        ref_mat_w: Reference torso orientation (B, 3, 3).
         robot_yaw0: psi_r0, the robot's torso yaw at the start (B,).
         ref_yaw0: psi_m0, the reference's torso yaw at frame 0 (B,).
 
     Returns:
-        R[:, :2] row-major (R00, R01, R10, R11, R20, R21) of mat(conj(q_r) q_m), (B, 6).
+        R[:, :2] row-major (R00, R01, R10, R11, R20, R21), (B, 6).
     """
-    q_r = remove_yaw(robot_quat_w, robot_yaw0)
-    q_m = remove_yaw(ref_quat_w, ref_yaw0)
-    m = quat_to_mat(quat_mul(quat_conj(q_r), q_m))
+    m = robot_mat_w.transpose(-1, -2) @ yaw_mat(robot_yaw0 - ref_yaw0) @ ref_mat_w
     return m[..., :2].reshape(*m.shape[:-2], 6)
 
 
@@ -152,7 +155,7 @@ class HolosomaWbt:
         self._robot_yaw0 = torch.zeros(num_envs)
         self._ref_yaw0 = torch.zeros(num_envs)
         self._command = torch.zeros(num_envs, 2 * j)
-        self._ref_quat = torch.tensor([1.0, 0.0, 0.0, 0.0]).repeat(num_envs, 1)
+        self._ref_mat = torch.eye(3).repeat(num_envs, 1, 1)
         self._step = torch.zeros(num_envs)
 
     def reset(self, mask: Tensor) -> None:
@@ -160,13 +163,12 @@ class HolosomaWbt:
         self._pending |= mask.cpu()
 
     def _start(self, start: Tensor, robot: TrackStateLike, ref: TrackStateLike) -> None:
-        s = start[:, None]
-        robot_q, ref_q = robot.body_quat_w[:, self.torso], ref.body_quat_w[:, self.torso]
-        self._robot_yaw0 = torch.where(start, quat_yaw(robot_q), self._robot_yaw0)
-        self._ref_yaw0 = torch.where(start, quat_yaw(ref_q), self._ref_yaw0)
-        now = torch.cat([ref.joint_pos, ref.joint_vel], -1)
-        self._command = torch.where(s, now, self._command)
-        self._ref_quat = torch.where(s, ref_q, self._ref_quat)
+        robot_m, ref_m = robot.body_mat_w[:, self.torso].cpu(), ref.body_mat_w[:, self.torso].cpu()
+        self._robot_yaw0 = torch.where(start, mat_yaw(robot_m), self._robot_yaw0)
+        self._ref_yaw0 = torch.where(start, mat_yaw(ref_m), self._ref_yaw0)
+        now = torch.cat([ref.joint_pos, ref.joint_vel], -1).cpu()
+        self._command = torch.where(start[:, None], now, self._command)
+        self._ref_mat = torch.where(start[:, None, None], ref_m, self._ref_mat)
         self._step = torch.where(start, 0.0, self._step)
 
     def observation(
@@ -190,15 +192,15 @@ class HolosomaWbt:
                 [self._command[:, :j][:, theirs], self._command[:, j:][:, theirs]], -1
             ),
             "motion_ref_ori_b": motion_ref_ori_b(
-                robot.body_quat_w[:, self.torso],
-                self._ref_quat,
+                robot.body_mat_w[:, self.torso].cpu(),
+                self._ref_mat,
                 self._robot_yaw0,
                 self._ref_yaw0,
             ),
         }
         # The command of the next call is this call's reference frame.
         self._command = torch.cat([ref.joint_pos, ref.joint_vel], -1).cpu()
-        self._ref_quat = ref.body_quat_w[:, self.torso].cpu()
+        self._ref_mat = ref.body_mat_w[:, self.torso].cpu()
         return concat_alphabetical({k: v.float().cpu() for k, v in terms.items()}, WBT_TERM_DIMS)
 
     @torch.no_grad()
