@@ -19,10 +19,10 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 from bwm.motion.io import write_npz
-from bwm.motion.synth import KINDS, make_clip
 from bwm.report import markdown_table
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
+from bwm.synth import KINDS, make_clip
 from bwm.terrain.annotate import AnnotateCfg, annotate
 from bwm.terrain.corpus_run import ClipJob, run_jobs
 

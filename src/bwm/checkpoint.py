@@ -56,3 +56,31 @@ def load_checkpoint(
     if not isinstance(payload, dict) or any(k not in payload for k in keys):
         raise BwmInputError(path, "not a bwm checkpoint", "use a file written by `bwm train`")
     return payload
+
+
+def load_network(
+    path: str | Path, device: str | torch.device = "cpu"
+) -> tuple[object, torch.nn.Module]:
+    """The trained network of a `bwm train` checkpoint, ready to act: (train_cfg, module).
+
+    The BWM comes back as its `BehaviorWorldModel` (the critic is dropped), the MLP baseline as
+    its `MLPTracker`; neither needs the training stack. Evaluation and deployment both call this.
+    """
+    from bwm.model import BehaviorWorldModel
+    from bwm.model.mlp import MLPTracker
+    from bwm.observations import FRAME_DIM
+
+    ck = load_checkpoint(path, device)
+    cfg, weights = ck["train_cfg"], ck["policy"]
+    m = cfg.model
+    if cfg.policy == "mlp":
+        critic_dim = weights["critic.net.0.weight"].shape[1]
+        module = MLPTracker(FRAME_DIM, m.state_dim, m.action_dim, critic_dim, cfg.mlp_hidden, m)
+        module.load_state_dict(weights)
+    else:
+        module = BehaviorWorldModel(m)
+        prefix = "model."
+        module.load_state_dict(
+            {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
+        )
+    return cfg, module.to(device).eval()

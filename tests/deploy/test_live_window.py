@@ -8,10 +8,10 @@ from tests.conftest import standing_motion
 
 from bwm.deploy.sources import FileSource, Frame
 from bwm.deploy.window import FrameBuffer, WindowBuilder, WindowCfg
-from bwm.env.observations import FRAME_DIM, reference_window_from_static
 from bwm.env.sampling import ClipSpec, MotionLibrary
-from bwm.env.tmath import quat_to_mat
+from bwm.observations import FRAME_DIM, reference_window_from_static
 from bwm.sim.scene import SceneModel
+from bwm.tmath import quat_to_mat
 
 
 def _buffer_from(motion, n: int | None = None) -> FrameBuffer:

@@ -5,7 +5,7 @@ import torch
 
 from bwm.env.config import eval_cfg
 from bwm.env.env import TrackingEnv
-from bwm.env.observations import BLOCK_IV, FRAME_DIM
+from bwm.observations import BLOCK_IV, FRAME_DIM
 
 N_EVAL, J, B = 4, 29, 14
 

@@ -4,7 +4,7 @@ import math
 
 import torch
 
-from bwm.env.observations import (
+from bwm.observations import (
     BLOCK_IV,
     FRAME_DIM,
     STATE_DIM,
@@ -13,7 +13,7 @@ from bwm.env.observations import (
     proprioception,
     reference_window,
 )
-from bwm.env.tmath import quat_to_mat, yaw_quat
+from bwm.tmath import quat_to_mat, yaw_quat
 
 W, J = 10, 29
 
@@ -100,8 +100,8 @@ def test_proprioception_layout():
 
 
 def test_window_from_static_blocks_matches_direct(rng):
-    from bwm.env.observations import reference_window_from_static, window_static_blocks
-    from bwm.env.tmath import quat_from_rotvec
+    from bwm.observations import reference_window_from_static, window_static_blocks
+    from bwm.tmath import quat_from_rotvec
 
     n = 3
     rv = lambda *s: torch.as_tensor(rng.normal(size=s), dtype=torch.float32)  # noqa: E731

@@ -1,9 +1,9 @@
 import torch
 
 from bwm.env.config import TerminationCfg
-from bwm.env.state import BodyIndex, TrackState
 from bwm.env.terminations import deviation_terms, time_out
-from bwm.env.tmath import quat_from_rotvec, quat_to_mat
+from bwm.state import BodyIndex, TrackState
+from bwm.tmath import quat_from_rotvec, quat_to_mat
 
 
 def _state(g1, dz=0.0, tilt=0.0, ee_dz=0.0):

@@ -10,7 +10,7 @@ import pytest
 from bwm.cli import main
 from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
 from bwm.motion.io import write_npz
-from bwm.motion.synth import make_clip
+from bwm.synth import make_clip
 from bwm.terrain import load_terrain
 from bwm.terrain.annotate import AnnotateCfg
 from bwm.terrain.corpus_run import ClipJob, annotate_clip, run_jobs, summary

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bwm.motion.synth import make_clip
+from bwm.synth import make_clip
 from bwm.terrain.annotate.contacts import _window_count, contact_signals
 from bwm.terrain.annotate.geometry import geom_segments, segment_box_cuts, segment_box_distance
 from bwm.terrain.annotate.penetration import penetration_keep

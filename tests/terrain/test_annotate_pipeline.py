@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from bwm.motion.synth import KINDS, make_clip
+from bwm.synth import KINDS, make_clip
 from bwm.terrain.annotate import AnnotateCfg, annotate
 from bwm.terrain.audit import audit, min_robot_clearance
 

@@ -46,9 +46,9 @@ def _crop(corpus: Corpus, out: Path, max_s: float) -> Corpus:
 def _procedural(out: Path, per_kind: int) -> list[ClipEntry]:
     """Step, seat and stair clips made by IK on the G1, with their true terrain."""
     from bwm.motion.io import write_npz
-    from bwm.motion.synth import make_clips
     from bwm.robots import get_robot
     from bwm.robots.model import RobotModel
+    from bwm.synth import make_clips
     from bwm.terrain import save_terrain
 
     rm = RobotModel.build(get_robot("g1"))
@@ -66,7 +66,7 @@ def _procedural(out: Path, per_kind: int) -> list[ClipEntry]:
                     duration_s=sc.motion.duration_s,
                     terrain=str(out / "clips" / f"{name}.terrain.json"),
                     label=sc.label,
-                    source=f"bwm.motion.synth {kind} seed {sc.seed}",
+                    source=f"bwm.synth {kind} seed {sc.seed}",
                 )
             )
     return clips

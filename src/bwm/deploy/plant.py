@@ -4,7 +4,7 @@ A hardware plant (a G1 over the Unitree SDK) implements the same five members; `
 the sim-to-sim one.
 
 The scene, gains, solver and sensors are `bwm.sim`'s (200 Hz physics, decimation 4), and s_t is
-computed by `bwm.env.observations.proprioception` from the same simulator fields
+computed by `bwm.observations.proprioception` from the same simulator fields
 `TrackingEnv` reads, so sim-to-sim sees exactly the observation training saw. The PD
 convention is training's: target = default pose + action_scale * action.
 """
@@ -16,12 +16,12 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from bwm.env.observations import proprioception
-from bwm.env.tmath import body_velocity_w, quat_to_mat
+from bwm.observations import proprioception
 from bwm.robots.base import Robot
 from bwm.sim.mujoco_backend import MujocoSim
 from bwm.sim.scene import SceneCfg, SceneModel
 from bwm.terrain.box import Terrain
+from bwm.tmath import body_velocity_w, quat_to_mat
 
 
 @runtime_checkable
@@ -83,7 +83,7 @@ class SimPlant:
         Starting at rest under a moving reference is the classic sim-to-sim startup fault; the
         velocities are the motion library's own (`bwm.env.sampling`), so they match training.
         """
-        from bwm.env.sampling import reference_qvel
+        from bwm.sim.reference import reference_qvel
 
         qvel = reference_qvel(motion, self.scene)[0]
         qpos = self.qpos_of(motion.root_pos_w[0], motion.root_quat_w[0], motion.joint_pos[0])
@@ -96,7 +96,7 @@ class SimPlant:
 
     def set_terrain(self, terrain: Terrain | None) -> None:
         """Place a clip's terrain boxes in the slots (None parks them all)."""
-        from bwm.env.sampling import box_slot_arrays
+        from bwm.sim.reference import box_slot_arrays
 
         k = self.scene.cfg.num_box_slots
         c, q, h = (

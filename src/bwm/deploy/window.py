@@ -11,7 +11,7 @@ the root position continues at the newest frame-to-frame displacement (constant 
 block (iii) keeps the last commanded speed instead of reading a sudden stop. Before the oldest
 kept frame the buffer is clamped, as training clamps at the start of a clip.
 
-The window itself is computed by `bwm.env.observations.reference_window` and `mask_block_iv`,
+The window itself is computed by `bwm.observations.reference_window` and `mask_block_iv`,
 the very functions training uses; block (iv) is zero throughout (deployment, paper 3.2).
 """
 
@@ -23,8 +23,8 @@ import numpy as np
 import torch
 
 from bwm.deploy.sources import Frame
-from bwm.env.observations import mask_block_iv, reference_window
-from bwm.env.tmath import quat_to_mat
+from bwm.observations import mask_block_iv, reference_window
+from bwm.tmath import quat_to_mat
 
 
 @dataclass(frozen=True, kw_only=True)

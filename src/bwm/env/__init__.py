@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from bwm.env.config import EnvCfg, ObservationCfg, eval_cfg
 from bwm.env.env import TrackingEnv
-from bwm.env.observations import FRAME_DIM, STATE_DIM, policy_input_dim
 from bwm.env.sampling import ClipSpec
-from bwm.env.state import Observation, TrackState
+from bwm.observations import FRAME_DIM, STATE_DIM, policy_input_dim
+from bwm.state import Observation, TrackState
 
 WINDOW_DIM = ObservationCfg().window_frames * FRAME_DIM
 """Reference window c_t with the default 10 frames: 10 x 44 = 440 (paper 3.2)."""

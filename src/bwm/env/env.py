@@ -14,21 +14,21 @@ from bwm.env import rewards as rw
 from bwm.env.config import EnvCfg
 from bwm.env.events import Events
 from bwm.env.fallen import FallenBank, place_fallen
-from bwm.env.observations import (
+from bwm.env.resume import env_state, load_env_state
+from bwm.env.sampling import MotionLibrary, MotionSampler, clips_from
+from bwm.env.terminations import deviation_terms, time_out
+from bwm.observations import (
     STATE_DIM,
     critic_observation,
     noisy_masked_window,
     proprioception,
     reference_window_from_static,
 )
-from bwm.env.resume import env_state, load_env_state
-from bwm.env.sampling import MotionLibrary, MotionSampler, clips_from
-from bwm.env.state import BodyIndex, Observation, TrackState
-from bwm.env.terminations import deviation_terms, time_out
-from bwm.env.tmath import body_velocity_w, quat_to_mat
 from bwm.robots import Robot, get_robot
 from bwm.sim import make_sim
 from bwm.sim.scene import SceneModel
+from bwm.state import BodyIndex, Observation, TrackState
+from bwm.tmath import body_velocity_w, quat_to_mat
 
 
 class TrackingEnv:

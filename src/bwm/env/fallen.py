@@ -17,9 +17,9 @@ import numpy as np
 import torch
 
 from bwm.env.config import FallenCfg
-from bwm.env.tmath import quat_apply, quat_mul, yaw_quat
 from bwm.sim.kinematics import SceneKinematics
 from bwm.sim.scene import SceneModel
+from bwm.tmath import quat_apply, quat_mul, yaw_quat
 
 
 def _tilt_quat(rng: np.random.Generator, max_tilt_rad: float) -> np.ndarray:

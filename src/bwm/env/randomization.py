@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import torch
 
 from bwm.env.config import RandomizationCfg
-from bwm.env.tmath import quat_apply_inv, quat_from_rotvec, quat_mul
 from bwm.sim.protocol import SceneInfo, Sim
+from bwm.tmath import quat_apply_inv, quat_from_rotvec, quat_mul
 
 
 def uniform(

@@ -13,8 +13,8 @@ from __future__ import annotations
 import torch
 
 from bwm.env.config import RewardCfg
-from bwm.env.state import BodyIndex, TrackState
-from bwm.env.tmath import mat_angle, mat_apply_inv, mat_relative
+from bwm.state import BodyIndex, TrackState
+from bwm.tmath import mat_angle, mat_apply_inv, mat_relative
 
 TRACKING_TERMS = (
     "anchor_pos",

@@ -9,8 +9,8 @@ from __future__ import annotations
 import torch
 
 from bwm.env.config import TerminationCfg
-from bwm.env.state import BodyIndex, TrackState
-from bwm.env.tmath import mat_down
+from bwm.state import BodyIndex, TrackState
+from bwm.tmath import mat_down
 
 
 def anchor_height(robot: TrackState, ref: TrackState, limit_m: float) -> torch.Tensor:

@@ -14,10 +14,9 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from bwm.checkpoint import load_checkpoint
+from bwm.checkpoint import load_network
 from bwm.controller import Controller
 from bwm.filter import R_SAFE, FilterCfg
-from bwm.train.factory import build_policy
 
 
 @dataclass
@@ -53,15 +52,10 @@ class EvalPolicy:
 
 def load_eval_policy(path: str | Path, num_envs: int, r_safe: float = R_SAFE) -> EvalPolicy:
     """The policy in checkpoint `path` for `num_envs` environments."""
-    ck = load_checkpoint(path)
-    cfg = ck["train_cfg"]
-    critic_dim = ck["policy"]["critic.net.0.weight"].shape[1]
-    module = build_policy(cfg, critic_dim)
-    module.load_state_dict(ck["policy"])
-    module.eval()
+    cfg, module = load_network(path)
     stem = Path(path).stem if Path(path).stem != "latest" else Path(path).parent.name
     if cfg.policy == "mlp":
         return EvalPolicy(f"{stem} (MLP)", "mlp", module, None)
     label = "off" if math.isinf(r_safe) else f"{r_safe:g}"
-    ctrl = Controller(module.model, FilterCfg(r_safe=r_safe), num_envs)
+    ctrl = Controller(module, FilterCfg(r_safe=r_safe), num_envs)
     return EvalPolicy(f"{stem} (BWM, R_safe {label})", "bwm", module, ctrl)

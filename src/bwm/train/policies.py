@@ -18,8 +18,9 @@ from torch import Tensor, nn
 
 from bwm.controller import Controller
 from bwm.model import BehaviorWorldModel, Critic, ModelCfg, action_log_prob, gmm_log_prob
-from bwm.model.encoder import masked_mean, mlp, reference_losses
-from bwm.model.normalizer import Reduce, RunningNormalizer
+from bwm.model.encoder import masked_mean, reference_losses
+from bwm.model.mlp import MLPTracker
+from bwm.model.normalizer import Reduce
 from bwm.train.config import R_SAFE_TRAINING, AuxLossCfg
 
 OBS_KEYS = ("window", "window_clean", "state", "prev_action", "critic", "episode_start")
@@ -154,41 +155,8 @@ class BWMActorCritic(nn.Module):
         self._controller().load_state(state)
 
 
-class MLPActorCritic(nn.Module):
-    """BeyondMimic-style MLP tracker: current reference frame + proprioception + last action."""
-
-    def __init__(
-        self,
-        frame_dim: int,
-        state_dim: int,
-        action_dim: int,
-        critic_dim: int,
-        hidden: tuple[int, ...],
-        model_cfg: ModelCfg,
-    ) -> None:
-        super().__init__()
-        self.frame_dim = frame_dim
-        self.normalizer = RunningNormalizer(frame_dim + state_dim)
-        self.actor = mlp(frame_dim + state_dim + action_dim, hidden, action_dim)
-        self.log_std = nn.Parameter(torch.full((action_dim,), model_cfg.init_action_log_std))
-        self.critic = Critic(critic_dim, model_cfg)
-        with torch.no_grad():
-            self.actor[-1].weight.mul_(0.01)
-            self.actor[-1].bias.zero_()
-
-    def action_mean(self, obs: dict[str, Tensor]) -> Tensor:
-        """Deterministic action from the current reference frame, state and last action."""
-        # Only the first frame of the window: the current reference, as BeyondMimic observes it.
-        x = self.normalizer(self._frame_state(obs))
-        return self.actor(torch.cat([x, obs["prev_action"]], -1))
-
-    def _frame_state(self, obs: dict[str, Tensor]) -> Tensor:
-        return torch.cat([obs["window"][..., : self.frame_dim], obs["state"]], -1)
-
-    def update_normalizers(self, data: dict[str, Tensor], reduce: Reduce | None = None) -> None:
-        """Merge the observations of a collected segment into the input statistics."""
-        self.normalizer.update(self._frame_state(data), reduce)
-        self.critic.normalizer.update(data["critic"], reduce)
+class MLPActorCritic(MLPTracker):
+    """The MLP baseline as the runner trains it: the network plus the rollout/update calls."""
 
     def prefix(self) -> None:
         """An MLP has no history."""

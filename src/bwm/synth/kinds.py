@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from bwm.motion.synth.ik import Targets
-from bwm.motion.synth.plan import (
+from bwm.synth.ik import Targets
+from bwm.synth.plan import (
     FPS,
     FootShape,
     Plan,
@@ -20,7 +20,7 @@ from bwm.motion.synth.plan import (
     two_feet,
     walk_targets,
 )
-from bwm.motion.synth.traj import yaw_quat
+from bwm.synth.traj import yaw_quat
 
 PELVIS_ABOVE_ANKLE_M = 0.68
 """Pelvis height above the lower ankle in a gait (the default pose has 0.722)."""

@@ -14,16 +14,16 @@ import numpy as np
 from bwm.atomic import atomic_write_bytes
 from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
-from bwm.motion.synth import kinds
-from bwm.motion.synth.ik import solve
-from bwm.motion.synth.plan import FPS, FootShape, Plan, foot_shape
-from bwm.motion.synth.traj import yaw_quat
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
+from bwm.synth import kinds
+from bwm.synth.ik import solve
+from bwm.synth.plan import FPS, FootShape, Plan, foot_shape
+from bwm.synth.traj import yaw_quat
 from bwm.terrain import Box, Terrain
 from bwm.terrain.annotate.sampling import sample_links, to_world
 
-SYNTH_VERSION = 8
+SYNTH_VERSION = 9
 """Bump when a change alters generated clips, so cached ones are regenerated."""
 SEAT_RANGE_M = (0.40, 0.50)
 SEAT_HALF_WIDTH_M = 0.16
@@ -165,7 +165,7 @@ def generate(kind: str, seed: int) -> SynthClip:
         motion = solve(rm, plan.targets, FPS, name)
     yaw, offset = rng.uniform(-np.pi, np.pi), np.append(rng.uniform(-1.0, 1.0, 2), 0.0)
     motion, boxes = _place(motion, plan.boxes, yaw, offset)
-    terrain = Terrain(boxes, (), f"bwm.motion.synth:{kind}:{seed}", {"version": SYNTH_VERSION})
+    terrain = Terrain(boxes, (), f"bwm.synth:{kind}:{seed}", {"version": SYNTH_VERSION})
     meta = {**plan.meta, "yaw_rad": yaw, "offset_m": offset.tolist()}
     links = get_robot("g1").contact_links_default + SEAT_LINKS[1:] if kind == "seat" else ()
     return SynthClip(kind, seed, motion, terrain, plan.label, meta, links, _stance(plan))
@@ -198,7 +198,7 @@ def make_clip(kind: str, seed: int, *, use_cache: bool = True) -> SynthClip:
         try:
             with path.open("rb") as f:
                 return pickle.load(f)
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError):
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
             pass  # A truncated or stale cache entry is regenerated below.
     clip = generate(kind, seed)
     if use_cache:

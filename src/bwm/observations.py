@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import torch
 
-from bwm.env.state import TrackState
-from bwm.env.tmath import mat_apply_inv, mat_down, mat_relative, mat_rot6d
+from bwm.state import TrackState
+from bwm.tmath import mat_apply_inv, mat_down, mat_relative, mat_rot6d
 
 FRAME_DIM = 44
 """Values per reference frame: 29 + 6 + 3 + 3 + 3."""

@@ -113,5 +113,5 @@ def solve(
         root_quat_w=qpos[:, a + 3 : a + 7],
         joint_pos=qpos[:, rm.joint_qpos_adr],
         joint_names=robot.joint_names,
-        source="bwm.motion.synth",
+        source="bwm.synth",
     )

@@ -13,9 +13,9 @@ from itertools import pairwise
 import mujoco
 import numpy as np
 
-from bwm.motion.synth.ik import Targets
-from bwm.motion.synth.traj import Foothold, Step, foot_tracks, min_jerk, smooth, yaw_quat
 from bwm.robots.model import RobotModel
+from bwm.synth.ik import Targets
+from bwm.synth.traj import Foothold, Step, foot_tracks, min_jerk, smooth, yaw_quat
 from bwm.terrain import Box
 
 FPS = 50.0

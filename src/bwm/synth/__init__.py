@@ -5,6 +5,6 @@ them with mink IK on the robot's own model, and returns the clip with its true t
 label. Clips are cached on disk keyed by kind, seed and `SYNTH_VERSION`.
 """
 
-from bwm.motion.synth.clip import KINDS, SYNTH_VERSION, SynthClip, make_clip, make_clips
+from bwm.synth.clip import KINDS, SYNTH_VERSION, SynthClip, make_clip, make_clips
 
 __all__ = ["KINDS", "SYNTH_VERSION", "SynthClip", "make_clip", "make_clips"]

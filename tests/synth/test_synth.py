@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bwm.motion.kinematics import forward_kinematics
-from bwm.motion.synth import KINDS, make_clip
-from bwm.motion.synth.clip import generate
+from bwm.synth import KINDS, make_clip
+from bwm.synth.clip import generate
 from bwm.terrain.annotate.geometry import geom_segments, robot_box_clearance
 
 
