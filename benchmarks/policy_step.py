@@ -1,7 +1,7 @@
 """Latency and throughput of the deployed control step (paper 3.4) on one CPU thread.
 
 Full paper configuration, untrained weights (timing does not depend on them), torch.inference_mode.
-Prints figures and the targets of issue 3; asserts nothing about timing.
+Prints figures and their targets (deployment budget); asserts nothing about timing.
 
     .venv/bin/python benchmarks/policy_step.py [--quick]
 """

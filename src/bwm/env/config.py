@@ -2,8 +2,8 @@
 
 Table 2 of the paper gives reward weights and kernel widths and the randomization ranges and
 intervals; section 3.2 the reference window and the root-translation mask; 3.5 the terrain
-ratio and fallen starts. Numbers the paper does not give come from mjlab / BeyondMimic
-(notes/anchors.md section 2) and say so.
+ratio and fallen starts. Numbers the paper does not give come from mjlab / BeyondMimic (their
+G1 tracking task) and say so.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ class ObservationCfg:
 
 @dataclass(frozen=True, kw_only=True)
 class TerminationCfg:
-    """Deviation terminations as mjlab / BeyondMimic (issue 5), plus time limits."""
+    """Deviation terminations as mjlab / BeyondMimic, plus time limits."""
 
     enabled: bool = True
     """Evaluation plays every clip to its end: set False there."""

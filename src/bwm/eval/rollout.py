@@ -24,7 +24,7 @@ from bwm.eval import metrics as mt
 from bwm.filter import R_SAFE
 from bwm.motion.corpus import Corpus
 
-RECOVERY_HOLD_S = 2.0  # issue 7: Fall SR needs at least 2 s of tracking at the end
+RECOVERY_HOLD_S = 2.0  # our choice: Fall SR needs at least 2 s of tracking at the end
 
 
 @dataclass(frozen=True, kw_only=True)

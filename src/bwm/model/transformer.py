@@ -4,8 +4,11 @@ One boolean mask enforces causality, the attention window (a token sees itself a
 tokens before it) and episode boundaries (paper 3.2). Rotary embeddings (Su et al. 2021) are
 applied to queries and keys *before* keys are cached, at the per-env position within the episode,
 so the order of slots in the ring buffer does not matter. `forward_sequence` recomputes a segment
-attached to a detached cache saved at its start, the sequence-level PPO update of paper 3.5; the
-mask follows /work/shared/notes/building-blocks.md section 2.2.
+attached to a detached cache saved at its start, the sequence-level PPO update of paper 3.5. Its
+mask (True = attend): a prefix slot is visible if it was valid at the segment start, lies within
+the last W steps of the query and no episode starts in the segment at or before the query; a
+segment token j is visible to query i if j <= i, i - j < W and both belong to the same episode.
+A query always sees itself, so no row is fully masked. Docs: `docs/architecture.md`.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """MuJoCo C backend: one MjModel and MjData per environment, stepped over a thread pool.
 
 `mj_step` releases the GIL, so `num_threads` Python threads each stepping a contiguous chunk
-of environments run in parallel (notes/building-blocks 4: 1.67x on 2 cores). This was chosen
+of environments run in parallel (measured 1.67x on 2 cores at 64 envs). This was chosen
 over `mujoco.rollout`'s persistent pool (2.1x on bare stepping) because rollout returns only
 the physics state: body poses and velocities would need a second, GIL-bound `mj_kinematics`
 pass per environment, and its warmstart is not carried between calls, so it would not be

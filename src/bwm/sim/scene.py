@@ -4,8 +4,8 @@ Both backends compile this one spec, so gains, armature, solver options, contact
 cannot differ between training and evaluation. Each box slot is its own mocap body holding one
 box geom: its pose lives in the per-environment data (`mocap_pos`/`mocap_quat`) and its size in
 per-environment model fields (`geom_size`, `geom_rbound`, `geom_aabb`). Geoms on the world body
-would not do: MuJoCo Warp computes static geom poses once and never again (notes/building-blocks
-3.2). A mocap body is welded to the world, so boxes never collide with the floor or each other.
+would not do: MuJoCo Warp computes static geom poses once and never again, so re-posing a
+world-attached geom silently does nothing. A mocap body is welded to the world, so boxes never collide with the floor or each other.
 Unused slots are parked far below the floor.
 """
 
@@ -33,7 +33,7 @@ class SceneCfg:
     """Physics and scene options shared by both backends."""
 
     timestep_s: float = 0.005
-    """Physics step (issue 5: dt 0.005 s, 200 Hz)."""
+    """Physics step (dt 0.005 s, 200 Hz, mjlab's G1 tracking setting)."""
     decimation: int = 4
     """Physics steps per control step (50 Hz control, paper 3.1)."""
     solver_iterations: int = 10
@@ -41,7 +41,7 @@ class SceneCfg:
     ls_iterations: int = 20
     """Line-search iterations (mjlab tracking task)."""
     num_box_slots: int = 16
-    """K terrain box slots per environment (issue 5)."""
+    """K terrain box slots per environment."""
     nconmax: int = 96
     """Contacts allocated per world on the warp backend (mjlab's 35 is too few on boxes)."""
     njmax: int = 512

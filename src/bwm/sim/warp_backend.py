@@ -4,7 +4,8 @@ mjlab's `Simulation` puts the model and data on the device, tiles model fields p
 (`expand_model_fields`) and exposes every array as a zero-copy torch view. On top of it this
 backend captures one CUDA graph for a whole control step (`decimation` physics steps, then the
 kinematics refresh) when the device is CUDA, and runs the same kernels eagerly on Warp's CPU
-device. Box slots follow notes/building-blocks 3.4 (alternative C): one mocap body per slot,
+device. Box slots are one mocap body per slot (geoms welded to the world would keep their
+compile-time pose in MuJoCo Warp),
 pose in `mocap_pos`/`mocap_quat`, size plus its bounding radius and AABB as per-world model
 fields (stale bounds make the broadphase drop contacts). All per-world fields are expanded once
 at construction, before the graph is captured; later writes are in place, so the graph stays
