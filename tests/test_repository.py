@@ -113,7 +113,9 @@ def test_every_package_of_src_is_on_a_floor() -> None:
     assert sorted(n for n in names if n not in placed and n != "py.typed") == []
 
 
-OUTSIDE = re.compile(r"\.\./shared|notes/(building|anchors|style|peer)|\bissue [0-9]+|/work/|/root/")
+OUTSIDE = re.compile(
+    r"\.\./shared|notes/(building|anchors|style|peer)|\bissue [0-9]+|/work/|/root/"
+)
 """Pointers a person who clones the repository cannot follow."""
 
 

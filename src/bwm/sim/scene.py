@@ -5,7 +5,8 @@ cannot differ between training and evaluation. Each box slot is its own mocap bo
 box geom: its pose lives in the per-environment data (`mocap_pos`/`mocap_quat`) and its size in
 per-environment model fields (`geom_size`, `geom_rbound`, `geom_aabb`). Geoms on the world body
 would not do: MuJoCo Warp computes static geom poses once and never again, so re-posing a
-world-attached geom silently does nothing. A mocap body is welded to the world, so boxes never collide with the floor or each other.
+world-attached geom silently does nothing. A mocap body is welded to the world, so boxes never
+collide with the floor or each other.
 Unused slots are parked far below the floor.
 """
 
