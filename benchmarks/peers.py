@@ -21,12 +21,12 @@ import numpy as np
 import torch
 import tyro
 
-from bwm.env.tmath import quat_to_mat
 from bwm.eval.peers.files import LOCO_PPO, WBT_PPO, peer_path
 from bwm.eval.peers.holosoma_wbt import HolosomaWbt
 from bwm.eval.peers.runtime import BatchedOnnx
 from bwm.report import markdown_table
 from bwm.robots import get_robot
+from bwm.tmath import quat_to_mat
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -6,15 +6,14 @@ graph shape, so everything the adapter computes is checked here without the cach
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
 from tests.eval.peer_nets import loco_stand_in, wbt_stand_in
 
-from bwm.env.tmath import quat_conj, quat_mul, quat_to_mat, yaw_quat
 from bwm.errors import BwmInputError
 from bwm.eval.peers import get_peer, is_peer_name, to_bwm_action
 from bwm.eval.peers.base import HoldPeer, from_bwm_action
@@ -29,6 +28,8 @@ from bwm.eval.peers.holosoma_wbt import (
     mat_yaw,
     motion_ref_ori_b,
 )
+from bwm.state import Observation, TrackState
+from bwm.tmath import quat_conj, quat_mul, quat_to_mat, yaw_quat
 
 J, L = 29, 14
 SLICES = {  # the released tracker's layout, written out by hand
@@ -47,14 +48,14 @@ def axis_quat(axis: int, angle: float) -> torch.Tensor:
     return q
 
 
-def track_state(g1, b: int, seed: int = 0, yaw: float = 0.0) -> SimpleNamespace:
+def track_state(g1, b: int, seed: int = 0, yaw: float = 0.0) -> TrackState:
     """A random kinematic state of B robots; `yaw` turns the whole world about z."""
     gen = torch.Generator().manual_seed(seed)
     quat = torch.nn.functional.normalize(torch.randn(b, L, 4, generator=gen), dim=-1)
     turn = yaw_quat(torch.tensor(yaw)).expand(b, L, 4)
     quat = quat_mul(turn, quat)
     ang = quat_to_mat(turn) @ torch.randn(b, L, 3, generator=gen)[..., None]
-    return SimpleNamespace(
+    return TrackState(
         body_pos_w=torch.randn(b, L, 3, generator=gen),
         body_quat_w=quat,
         body_mat_w=quat_to_mat(quat),
@@ -67,12 +68,21 @@ def track_state(g1, b: int, seed: int = 0, yaw: float = 0.0) -> SimpleNamespace:
     )
 
 
-def observation(b: int, prev_action=None, start=False) -> SimpleNamespace:
-    return SimpleNamespace(
+def with_quat(s: TrackState, body, q: torch.Tensor) -> TrackState:
+    """`s` with bodies `body` turned to orientation q (quaternion and matrix together)."""
+    quat = s.body_quat_w.clone()
+    quat[:, body] = q
+    return dataclasses.replace(s, body_quat_w=quat, body_mat_w=quat_to_mat(quat))
+
+
+def observation(b: int, prev_action=None, start=False) -> Observation:
+    return Observation(
         window=torch.zeros(b, 440),
         state=torch.zeros(b, 67),
         prev_action=torch.zeros(b, J) if prev_action is None else prev_action,
+        critic=torch.zeros(b, 1),
         episode_start=torch.full((b,), start),
+        window_clean=torch.zeros(b, 440),
     )
 
 
@@ -238,15 +248,12 @@ def test_orientation_is_the_torsos(g1, wbt_path):
     peer = HolosomaWbt(g1, 2, wbt_path)
     robot, ref = track_state(g1, 2, 0), track_state(g1, 2, 1)
     base = split(peer.observation(observation(2, start=True), robot, ref))["motion_ref_ori_b"]
-    pelvis_turned = track_state(g1, 2, 0)
     others = [i for i in range(L) if i != peer.torso]
-    pelvis_turned.body_quat_w[:, others] = axis_quat(0, 1.0)
-    pelvis_turned.body_mat_w = quat_to_mat(pelvis_turned.body_quat_w)
+    pelvis_turned = with_quat(robot, others, axis_quat(0, 1.0))
     got = split(peer.observation(observation(2, start=True), pelvis_turned, ref))
     torch.testing.assert_close(got["motion_ref_ori_b"], base)
-    robot.body_quat_w[:, peer.torso] = axis_quat(0, 1.0)
-    robot.body_mat_w = quat_to_mat(robot.body_quat_w)
-    got = split(peer.observation(observation(2, start=True), robot, ref))
+    torso_turned = with_quat(robot, peer.torso, axis_quat(0, 1.0))
+    got = split(peer.observation(observation(2, start=True), torso_turned, ref))
     assert not torch.allclose(got["motion_ref_ori_b"], base)
 
 
@@ -297,10 +304,13 @@ def _run(peer, robots, refs, obs_list, resets):
     return torch.stack(out)
 
 
-def _select(s: SimpleNamespace, i: int) -> SimpleNamespace:
-    return SimpleNamespace(
-        **{k: (v[i : i + 1] if isinstance(v, torch.Tensor) else v) for k, v in vars(s).items()}
-    )
+def _select(s, i: int):
+    """Env i of a TrackState or Observation, as a batch of one."""
+    rows = {
+        f.name: (v[i : i + 1] if isinstance(v := getattr(s, f.name), torch.Tensor) else v)
+        for f in dataclasses.fields(s)
+    }
+    return type(s)(**rows)
 
 
 @pytest.mark.parametrize("kind", ["wbt", "loco"])
@@ -366,8 +376,7 @@ def test_gait_clock_by_hand():
 def test_velocity_command_in_the_reference_heading(g1):
     ref = track_state(g1, 1, 0)
     r = ref.root_index
-    ref.body_quat_w[:, r] = axis_quat(2, math.pi / 2)  # facing world +y
-    ref.body_mat_w = quat_to_mat(ref.body_quat_w)
+    ref = with_quat(ref, r, axis_quat(2, math.pi / 2))  # facing world +y
     ref.body_lin_vel_w[:, r] = torch.tensor([0.0, 0.5, 0.2])
     ref.body_ang_vel_w[:, r] = torch.tensor([0.1, 0.2, 0.3])
     lin, yaw_rate = velocity_command(ref)

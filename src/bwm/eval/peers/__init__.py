@@ -14,9 +14,7 @@ from bwm.errors import BwmInputError
 from bwm.eval.peers.base import (
     ACTION_CLIP,
     HoldPeer,
-    ObservationLike,
     PeerPolicy,
-    TrackStateLike,
     from_bwm_action,
     to_bwm_action,
 )
@@ -90,9 +88,7 @@ __all__ = [
     "ACTION_CLIP",
     "PEERS",
     "HoldPeer",
-    "ObservationLike",
     "PeerPolicy",
-    "TrackStateLike",
     "from_bwm_action",
     "get_peer",
     "is_peer_name",

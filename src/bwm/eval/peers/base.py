@@ -7,9 +7,8 @@ with its own action scale s converts, a_bwm = s * clip(a_peer, -100, 100) / bwm_
 peer keeps its own clock and memory per environment; `reset(mask)` (or `episode_start` in the
 observation) starts them again.
 
-The state types are written here as structural protocols: the evaluation layer does not import
-the environment, and anything with these fields (the environment's `Observation` and
-`TrackState`, a test's hand-made record) can be passed.
+The state types are the shared contracts of `bwm.state`, which the environment fills
+(`TrackingEnv.robot_state()`, `reference_state()` and the observation `step` returns).
 """
 
 from __future__ import annotations
@@ -20,42 +19,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bwm.state import Observation, TrackState
+
 ACTION_CLIP = 100.0
 """Raw actions are clipped to +-100 before scaling (holosoma's convention, also bwm's peers)."""
-
-
-class TrackStateLike(Protocol):
-    """Kinematics on the tracked bodies (`bwm`'s `TrackState`); N environments, L links."""
-
-    body_pos_w: Tensor
-    """(N, L, 3)."""
-    body_quat_w: Tensor
-    """(N, L, 4) w, x, y, z."""
-    body_mat_w: Tensor
-    """(N, L, 3, 3), columns are the local axes."""
-    body_lin_vel_w: Tensor
-    """(N, L, 3)."""
-    body_ang_vel_w: Tensor
-    """(N, L, 3)."""
-    joint_pos: Tensor
-    """(N, J) control order."""
-    joint_vel: Tensor
-    """(N, J)."""
-    root_index: int
-    """Index of the pelvis among the tracked bodies."""
-
-
-class ObservationLike(Protocol):
-    """What a bwm policy sees (`bwm`'s `Observation`)."""
-
-    window: Tensor
-    """Reference window c_t, (N, 440)."""
-    state: Tensor
-    """Proprioception s_t, (N, 67)."""
-    prev_action: Tensor
-    """a_{t-1} in bwm's action space, (N, 29)."""
-    episode_start: Tensor
-    """True at an episode's first step, (N,) bool."""
 
 
 class PeerPolicy(Protocol):
@@ -68,7 +35,7 @@ class PeerPolicy(Protocol):
         """Temporal reset of the environments in `mask` (B,) bool (episode start)."""
         ...
 
-    def act(self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike) -> Tensor:
+    def act(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The action (B, 29) in bwm's action space for the current step.
 
         `ref` is the reference at the frame the robot is at (the environment's
@@ -97,7 +64,7 @@ class HoldPeer:
     def reset(self, mask: Tensor) -> None:
         """Nothing to forget."""
 
-    def act(self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike) -> Tensor:
+    def act(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """Zeros (B, 29): q* = default."""
         return torch.zeros_like(obs.prev_action)
 

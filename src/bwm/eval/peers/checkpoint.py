@@ -7,8 +7,8 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from bwm.eval.peers.base import ObservationLike, TrackStateLike
 from bwm.filter import R_SAFE
+from bwm.state import Observation, TrackState
 
 
 class CheckpointPeer:
@@ -31,7 +31,7 @@ class CheckpointPeer:
         """Clear the KV cache and filter state of the environments in `mask` (B,)."""
         self.policy.reset(mask)
 
-    def act(self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike) -> Tensor:
+    def act(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The policy's action (B, 29) for `obs` (robot and reference are not used)."""
         action, self.fired, self.m2 = self.policy.act(obs)
         return action

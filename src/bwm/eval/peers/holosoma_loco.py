@@ -20,10 +20,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from bwm.env.tmath import mat_apply_inv, mat_down
 from bwm.eval.peers.base import (
-    ObservationLike,
-    TrackStateLike,
     from_bwm_action,
     joint_permutation,
     to_bwm_action,
@@ -32,6 +29,8 @@ from bwm.eval.peers.files import LOCO_PPO, peer_path
 from bwm.eval.peers.holosoma_wbt import concat_alphabetical, mat_yaw, yaw_mat
 from bwm.eval.peers.runtime import BatchedOnnx
 from bwm.robots import Robot
+from bwm.state import Observation, TrackState
+from bwm.tmath import mat_apply_inv, mat_down
 
 LOCO_TERM_DIMS = {
     "actions": 29,
@@ -68,7 +67,7 @@ def advance_phase(
     return nxt, ~moving
 
 
-def velocity_command(ref: TrackStateLike) -> tuple[Tensor, Tensor]:
+def velocity_command(ref: TrackState) -> tuple[Tensor, Tensor]:
     """The reference root's (vx, vy) in its heading frame (B, 2) and yaw rate (B, 1)."""
     root = ref.root_index
     heading = yaw_mat(mat_yaw(ref.body_mat_w[:, root]))
@@ -105,9 +104,7 @@ class HolosomaLoco:
         """Restart the gait clock of the environments in `mask` (B,) at their next call."""
         self._pending |= mask.cpu()
 
-    def observation(
-        self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike
-    ) -> Tensor:
+    def observation(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The walker's 100-d input (B, 100); advances the gait clock."""
         start = (self._pending | obs.episode_start.cpu()).clone()
         self._pending[:] = False
@@ -134,7 +131,7 @@ class HolosomaLoco:
         return concat_alphabetical({k: v.float().cpu() for k, v in terms.items()}, LOCO_TERM_DIMS)
 
     @torch.no_grad()
-    def act(self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike) -> Tensor:
+    def act(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The action (B, 29) in bwm's action space."""
         (raw,) = self.net.run(["action"], {"actor_obs": self.observation(obs, robot, ref).numpy()})
         a = torch.from_numpy(raw)[:, self.ours_from_theirs]

@@ -31,10 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from bwm.env.tmath import mat_apply_inv
 from bwm.eval.peers.base import (
-    ObservationLike,
-    TrackStateLike,
     from_bwm_action,
     joint_permutation,
     to_bwm_action,
@@ -45,6 +42,8 @@ from bwm.motion.motion import Motion
 from bwm.motion.quat import from_xyzw, rotation
 from bwm.robots import Robot
 from bwm.robots.model import RobotModel
+from bwm.state import Observation, TrackState
+from bwm.tmath import mat_apply_inv
 
 WBT_TERM_DIMS = {
     "motion_command": 58,
@@ -162,7 +161,7 @@ class HolosomaWbt:
         """Restart the clock of the environments in `mask` (B,) at their next call."""
         self._pending |= mask.cpu()
 
-    def _start(self, start: Tensor, robot: TrackStateLike, ref: TrackStateLike) -> None:
+    def _start(self, start: Tensor, robot: TrackState, ref: TrackState) -> None:
         robot_m, ref_m = robot.body_mat_w[:, self.torso].cpu(), ref.body_mat_w[:, self.torso].cpu()
         self._robot_yaw0 = torch.where(start, mat_yaw(robot_m), self._robot_yaw0)
         self._ref_yaw0 = torch.where(start, mat_yaw(ref_m), self._ref_yaw0)
@@ -171,9 +170,7 @@ class HolosomaWbt:
         self._ref_mat = torch.where(start[:, None, None], ref_m, self._ref_mat)
         self._step = torch.where(start, 0.0, self._step)
 
-    def observation(
-        self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike
-    ) -> Tensor:
+    def observation(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The peer's 154-d input (B, 154); starts the clock of envs that begin an episode."""
         start = (self._pending | obs.episode_start.cpu()).clone()
         self._start(start, robot, ref)
@@ -204,7 +201,7 @@ class HolosomaWbt:
         return concat_alphabetical({k: v.float().cpu() for k, v in terms.items()}, WBT_TERM_DIMS)
 
     @torch.no_grad()
-    def act(self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike) -> Tensor:
+    def act(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The action (B, 29) in bwm's action space."""
         x = self.observation(obs, robot, ref).numpy()
         feed = {"obs": x, "time_step": self._step[:, None].numpy()}
