@@ -34,6 +34,9 @@ register_command(
 register_command("motion info", "bwm.cli.motion", "info", "Summarise and validate motion files.")
 register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
 register_command("train", "bwm.cli.train", "train", "Train a policy with sequence-level PPO.")
+register_command(
+    "distill", "bwm.cli.distill", "distill", "Distil teacher policies into a student (DAgger)."
+)
 register_command("export", "bwm.cli.export", "export", "Export the deployed step to ONNX.")
 register_command("eval", "bwm.cli.eval", "eval_cmd", "Score checkpoints on the four splits.")
 register_command(

@@ -23,7 +23,7 @@ from typing import Protocol
 import torch
 from torch import Tensor
 
-from bwm.env.state import Observation, TrackState
+from bwm.state import Observation, TrackState
 from bwm.model.heads import action_log_prob
 from bwm.train.distill_config import DistillCfg, beta_at, learning_rate_at
 from bwm.train.policies import Act
