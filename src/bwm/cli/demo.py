@@ -4,8 +4,8 @@
 2. terrain: annotate every clip (paper 3.3), write a picture per clip, check the crawl clip's
    boxes against its ramp mesh; add procedural step, seat and stair clips with known terrain;
 3. train: a few PPO iterations of the BWM and of the MLP baseline (checkpoints kept);
-4. evaluate: the four splits in MuJoCo, a Table 3 for both checkpoints, and the R_safe sweep
-   plot of Figure 6.
+4. evaluate: the four splits in MuJoCo's evaluation physics, a Table 3 for `hold` and both
+   checkpoints, and the R_safe sweep plot of Figure 6.
 
 A demo shows the plumbing end to end in minutes; a few iterations do not make a tracker, so
 its Table 3 numbers are those of barely trained policies (see benchmarks/learn_check.py).
@@ -118,7 +118,7 @@ def demo(
     """
     from bwm.cli.annotate import annotate_samples
     from bwm.cli.eval import run_eval, sweep_cmd
-    from bwm.eval.rollout import EvalCfg
+    from bwm.eval.config import EvalCfg
     from bwm.eval.splits import SPLITS, SplitCfg, build_splits
 
     out = out.resolve()
@@ -138,7 +138,8 @@ def demo(
     print(f"\n== 3. train: {iterations} iterations each on the training split, CPU")
     ckpts = _train(split_dir / "train" / "manifest.json", out, iterations, num_envs)
     print("\n== 4. evaluate: the four splits in MuJoCo (Table 3)")
-    run_eval([ckpts["bwm"], ckpts["mlp"]], split_dir, list(SPLITS), EvalCfg(), out / "eval")
+    policies = ["hold", str(ckpts["bwm"]), str(ckpts["mlp"])]
+    run_eval(policies, split_dir, list(SPLITS), EvalCfg(), out / "eval")
     print("\n== 5. the safety radius (Figure 6)")
     sweep_cmd(ckpts["bwm"], split_dir=split_dir, radii="1,3,inf", out=out / "sweep")
     return 0

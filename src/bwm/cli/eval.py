@@ -4,33 +4,56 @@ from __future__ import annotations
 
 import json
 import math
+import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Literal
 
+from bwm.cli import eval_setup as es
 from bwm.errors import BwmInputError
-from bwm.eval.report import summarize, sweep_plot, table3, write_rows
-from bwm.eval.rollout import EvalCfg, evaluate
-from bwm.eval.splits import SPLITS, SplitCfg, build_splits, load_split
+from bwm.eval.config import EvalCfg
+from bwm.eval.policy import HOLD
+from bwm.eval.report import perturb_table, summarize, sweep_plot, table3, write_rows
+from bwm.eval.rollout import evaluate
+from bwm.eval.splits import SPLITS, SplitCfg, build_splits, load_split, read_meta, write_meta
 from bwm.filter import R_SAFE
 from bwm.motion.corpus import load_corpus
+from bwm.sim.scene import SceneCfg
 
 
 def build_splits_cmd(
-    corpus: Path, /, out: Path, seed: int = 0, standard_fraction: float = 0.25
+    corpus: Path,
+    /,
+    out: Path,
+    seed: int = 0,
+    standard_fraction: float = 0.25,
+    terrain_fraction: float = 0.25,
+    physics: str = "eval",
+    train_seed: int = 0,
 ) -> int:
     """Write the Standard, Terrain, OOD and Fall manifests (and the training remainder).
 
     Args:
         corpus: Corpus manifest.
         out: Folder for the split manifests and the OOD clips.
-        seed: Seed of the hold-out and of the OOD generators.
+        seed: Seed of the hold-outs, the OOD generators and the Fall bank.
         standard_fraction: Fraction of flat clips held out as Standard.
+        terrain_fraction: Fraction of each terrain label's clips held out as Terrain.
+        physics: Physics profile the Fall bank is settled in (that of `bwm eval`).
+        train_seed: Seed of the training run whose fallen bank the Fall bank must not share.
     """
-    splits = build_splits(
-        load_corpus(corpus), out, SplitCfg(seed=seed, standard_fraction=standard_fraction)
+    cfg = SplitCfg(
+        seed=seed, standard_fraction=standard_fraction, terrain_fraction=terrain_fraction
     )
+    splits = build_splits(load_corpus(corpus), out, cfg)
+    meta = read_meta(out)
+    meta["fall_bank"] = es.fall_banks(es.physics(physics), seed, train_seed)
+    write_meta(out, meta)
     for name, split in splits.items():
         print(f"{name:9} {len(split.clips):4d} clips  {split.duration_s:7.1f} s")
+    if meta["terrain_not_held_out"]:
+        print(f"terrain labels with one clip, kept for training: {meta['terrain_not_held_out']}")
+    print(f"Fall bank: stream {es.EVAL_BANK_STREAM}, shares no pose with training's (by qpos)")
     print(f"wrote {out / 'splits.json'}")
     return 0
 
@@ -43,27 +66,103 @@ def _parse_splits(text: str) -> list[str]:
     return names
 
 
+def _notes(cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str]) -> list[str]:
+    th = ", ".join(f"{k} {v}" for k, v in cfg.thresholds().items() if not k.startswith("push"))
+    kept = split_meta.get("terrain_not_held_out") or []
+    lines = [
+        f"Criterion: {th}.",
+        f"Physics: profile {scene.profile!r} ({scene.actuation} actuation, "
+        f"{1 / scene.timestep_s:.0f} Hz physics, {scene.cone} cones, "
+        f"{scene.solver_iterations} solver iterations, floor friction {scene.floor_friction}), "
+        "MuJoCo C.",
+    ]
+    if kept:
+        lines.append(f"Terrain labels not held out (one clip each, kept for training): {kept}.")
+    return lines + [f"WARNING: {w}" for w in warnings]
+
+
+def _trained_in(policies: list[str], scene: SceneCfg) -> tuple[dict, list[str]]:
+    trained, warnings = {}, []
+    for spec in policies:
+        info = es.trained_in(spec)
+        trained[spec] = info
+        if info is not None and es.same_physics(info["physics"], scene):
+            warnings.append(
+                f"{spec} trained in the physics it is evaluated in ({scene.profile!r}, "
+                f"{info['simulator']}): this is not a sim-to-sim test"
+            )
+    return trained, warnings
+
+
+def _unique(name: str, taken: dict) -> str:
+    out, k = name, 2
+    while out in taken:
+        out, k = f"{name} #{k}", k + 1
+    return out
+
+
 def run_eval(
-    checkpoints: list[Path], split_dir: Path, splits: list[str], cfg: EvalCfg, out: Path
+    policies: list[str],
+    split_dir: Path,
+    splits: list[str],
+    cfg: EvalCfg,
+    out: Path,
+    physics: str = "eval",
+    perturb: bool = False,
 ) -> dict[str, dict[str, list[dict]]]:
-    """Evaluate each checkpoint on each split; print Table 3; write per-clip CSV and JSON."""
+    """Evaluate each policy on each split; print Table 3; write per-clip CSV and JSON.
+
+    `hold` is always among the rows. With `perturb` the Standard split is also played under
+    random pelvis pushes (`cfg.push_seeds` per clip) and the falls are printed per policy.
+    """
+    policies = [HOLD, *(p for p in policies if p != HOLD)]
+    scene = es.physics(physics)
+    make_env = es.env_factory(scene, cfg.seed)
+    factories = {spec: es.policy_factory(spec, cfg.r_safe) for spec in policies}
+    trained, warnings = _trained_in(policies, scene)
+    for w in warnings:
+        print(f"WARNING: {w}", file=sys.stderr)
     results: dict[str, dict[str, list[dict]]] = {}
-    for ckpt in checkpoints:
+    pushed: dict[str, list[dict]] = {}
+    names: dict[str, str] = {}
+    for spec, make_policy in factories.items():
         per_split: dict[str, list[dict]] = {}
         for split in splits:
-            corpus, fallen = load_split(split_dir, split)
+            corpus, _ = load_split(split_dir, split)
             if corpus.clips:
-                per_split[split] = evaluate(ckpt, corpus, fallen, cfg)
-        name = per_split[next(iter(per_split))][0]["policy"] if per_split else str(ckpt)
+                per_split[split] = evaluate(make_env, make_policy, corpus, split, cfg)
+        name = _unique(
+            per_split[next(iter(per_split))][0]["policy"] if per_split else spec, results
+        )
+        names[spec] = name
         results[name] = per_split
-    print(table3(results))
-    csv_path, json_path = write_rows(results, out)
-    print(f"per-clip rows: {csv_path}, {json_path}")
+        if perturb:
+            corpus, _ = load_split(split_dir, "standard")
+            pushed[name] = evaluate(make_env, make_policy, corpus, "standard", cfg, perturb=True)
+    split_meta = read_meta(split_dir)
+    print(table3(results, _notes(cfg, scene, split_meta, warnings), paper_rows=True))
+    if perturb:
+        print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
+        print(perturb_table(pushed))
+    meta = {
+        "physics": asdict(scene),
+        "simulator": "mujoco",
+        "thresholds": cfg.thresholds(),
+        "policies": {names[s]: {"spec": s, "trained_in": trained[s]} for s in policies},
+        "warnings": warnings,
+        "splits": split_meta,
+    }
+    rows = dict(results)
+    if perturb:
+        for name, clips in pushed.items():
+            rows.setdefault(name, {})["standard_perturbed"] = clips
+    csv_path, json_path = write_rows(rows, out, meta)
+    print(f"per-clip rows: {csv_path}, {json_path}; run record: {out / 'eval.json'}")
     return results
 
 
 def eval_cmd(
-    checkpoints: list[Path],
+    policies: list[str],
     /,
     split_dir: Path,
     splits: str = "standard,terrain,ood,fall",
@@ -71,20 +170,28 @@ def eval_cmd(
     workers: int = 2,
     out: Path = Path("runs/eval"),
     backend: Literal["local", "ray"] = "local",
+    physics: Literal["eval", "training"] = "eval",
+    perturb: bool = False,
+    push_seeds: int = 5,
 ) -> int:
-    """Score checkpoints on the splits of `bwm eval build-splits`, in MuJoCo on the CPU.
+    """Score policies on the splits of `bwm eval build-splits`, in MuJoCo on the CPU.
 
     Args:
-        checkpoints: Checkpoints from `bwm train` (BWM or MLP baseline).
+        policies: `hold`, peer trackers by name (`holosoma-wbt`, after `bwm data peers`) and
+            checkpoints from `bwm train` (BWM or MLP baseline); `hold` is always evaluated.
         split_dir: Folder written by `bwm eval build-splits`.
         splits: Comma-separated subset of standard, terrain, ood, fall.
         r_safe: Filter radius of BWM checkpoints (inf: filter off).
         workers: Processes (or Ray tasks).
-        out: Folder for the per-clip CSV and JSON.
+        out: Folder for the per-clip CSV and JSON and the run record `eval.json`.
         backend: A local process pool, or Ray (`RAY_ADDRESS` names a cluster).
+        physics: "eval" (explicit PD torques at 1 kHz, elliptic cones, other friction: a
+            physics no policy trained in) or "training" (the training simulator's).
+        perturb: Also play the Standard split under random pelvis pushes and report falls.
+        push_seeds: Push schedules per clip with --perturb.
     """
-    cfg = EvalCfg(r_safe=r_safe, workers=workers, backend=backend)
-    run_eval(checkpoints, split_dir, _parse_splits(splits), cfg, out)
+    cfg = EvalCfg(r_safe=r_safe, workers=workers, backend=backend, push_seeds=push_seeds)
+    run_eval(policies, split_dir, _parse_splits(splits), cfg, out, physics, perturb)
     return 0
 
 
@@ -95,6 +202,7 @@ def sweep_cmd(
     radii: str = "1,1.5,2,3,4,6,inf",
     workers: int = 2,
     out: Path = Path("runs/sweep"),
+    physics: Literal["eval", "training"] = "eval",
 ) -> int:
     """Figure 6: Standard MPKPE and OOD SR of a BWM checkpoint against R_safe.
 
@@ -104,15 +212,20 @@ def sweep_cmd(
         radii: Comma-separated radii; `inf` is the unfiltered limit.
         workers: Processes.
         out: Folder for sweep.json and sweep.png.
+        physics: Physics profile of the rollouts.
     """
     values = [float(r) for r in radii.split(",")]
     standard, _ = load_split(split_dir, "standard")
     ood, _ = load_split(split_dir, "ood")
+    make_env = es.env_factory(es.physics(physics), 0)
     mpkpe, sr = [], []
     for r in values:
         cfg = EvalCfg(r_safe=r, workers=workers)
-        mpkpe.append(summarize(evaluate(checkpoint, standard, False, cfg))["mpkpe_mm"])
-        sr.append(summarize(evaluate(checkpoint, ood, False, cfg))["success"])
+        make_policy = es.policy_factory(str(checkpoint), r)
+        mpkpe.append(
+            summarize(evaluate(make_env, make_policy, standard, "standard", cfg))["mpkpe_mm"]
+        )
+        sr.append(summarize(evaluate(make_env, make_policy, ood, "ood", cfg))["success"])
         label = "inf" if math.isinf(r) else f"{r:g}"
         print(f"R_safe {label:>4}: Standard MPKPE {mpkpe[-1]:7.1f} mm  OOD SR {sr[-1]:5.1f} %")
     out.mkdir(parents=True, exist_ok=True)

@@ -159,9 +159,12 @@ class FallenCfg:
     """Joint angles drawn around the default pose within this fraction of each range."""
     max_penetration_m: float = 0.003
     """A settled pose with a deeper contact (self or floor) is discarded."""
+    bank_stream: int = 0
+    """Random stream of the bank: 0 is training's; evaluation draws its fallen poses from
+    another stream (numpy SeedSequence spawn key), so it never starts from a trained-on pose."""
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.fraction <= 1.0 or self.bank_size < 1:
+        if not 0.0 <= self.fraction <= 1.0 or self.bank_size < 1 or self.bank_stream < 0:
             raise ValueError(f"bad fallen-start config: {self}")
 
 

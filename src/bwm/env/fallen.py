@@ -58,6 +58,15 @@ def random_pose(scene: SceneModel, rng: np.random.Generator, cfg: FallenCfg) -> 
     return scene.qpos(np.zeros((1, 3)), quat[None], joints[None])[0]
 
 
+def bank_seed(seed: int, stream: int) -> int | np.random.SeedSequence:
+    """Seed of the bank's generator.
+
+    `seed` itself on stream 0 (training's), else a spawned SeedSequence, statistically
+    independent of every stream-0 generator.
+    """
+    return seed if stream == 0 else np.random.SeedSequence(seed, spawn_key=(stream,))
+
+
 @dataclass(frozen=True)
 class FallenBank:
     """Settled fallen poses at the origin and their trunk inclinations."""
@@ -70,7 +79,7 @@ class FallenBank:
     @classmethod
     def build(cls, scene: SceneModel, cfg: FallenCfg, seed: int) -> FallenBank:
         """Synthesize, place, settle and filter `cfg.bank_size` poses (a few tries each)."""
-        kin, rng = SceneKinematics(scene), np.random.default_rng(seed)
+        kin, rng = SceneKinematics(scene), np.random.default_rng(bank_seed(seed, cfg.bank_stream))
         torso = int(scene.body_ids((scene.robot.torso_body,))[0])
         poses = []
         for _ in range(4 * cfg.bank_size):

@@ -3,14 +3,30 @@
 Every function takes a batch of clips padded to a common length T with a `valid` mask
 (B, T) (True on the clip's own frames) and returns one value per clip, (B,). Positions are in
 metres and results in the paper's units: MPKPE, RootPos in mm, RootVel in mm/s, Jerk in rad/s^3.
-Which frames fail is decided by the environment's own deviation criterion
-(`bwm.env.terminations.deviation_terms`), so evaluation and training can never disagree on it.
+
+Which frames fail is decided by the deviation criterion of paper 4.1 (`frame_failures`): the
+fall terms the training terminations use, plus terms that fail a body not doing what the
+reference does (its pose about its root, its displacement over the last seconds, and on terrain
+its absolute position). The thresholds are `bwm.eval.config.EvalCfg` fields.
 """
 
 from __future__ import annotations
 
 import torch
 from torch import Tensor
+
+from bwm.eval.config import EvalCfg
+
+FAILURE_TERMS = (
+    "fall_height",
+    "fall_tilt",
+    "fall_end_effector",
+    "pose",
+    "displacement",
+    "terrain_root",
+)
+"""Every term of the criterion, in the order a per-clip row names the first one that failed."""
+FALL_TERMS = FAILURE_TERMS[:3]
 
 
 def masked_time_mean(x: Tensor, valid: Tensor) -> Tensor:
@@ -56,19 +72,130 @@ def jerk_rad_s3(joint_pos: Tensor, valid: Tensor, dt_s: float = 0.02) -> Tensor:
     return masked_time_mean(d3.abs().mean(-1) / dt_s**3, ok)
 
 
+def heading_frame(pos_w: Tensor, root_mat_w: Tensor, root: int = 0) -> Tensor:
+    """Keypoints about the root in the root's heading frame (yaw removed), (B, T, K, 3).
+
+    Args:
+        pos_w: Keypoints (B, T, K, 3).
+        root_mat_w: Root orientation (B, T, 3, 3), columns the root's axes.
+        root: Index of the root keypoint.
+    """
+    rel = pos_w - pos_w[:, :, root : root + 1]
+    yaw = torch.atan2(root_mat_w[..., 1, 0], root_mat_w[..., 0, 0])[..., None]
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    x, y = rel[..., 0], rel[..., 1]
+    return torch.stack([c * x + s * y, -s * x + c * y, rel[..., 2]], dim=-1)
+
+
+def pose_error_m(
+    robot_pos_w: Tensor,
+    robot_root_mat_w: Tensor,
+    ref_pos_w: Tensor,
+    ref_root_mat_w: Tensor,
+    root: int = 0,
+) -> Tensor:
+    """Mean over keypoints of the root-relative, heading-aligned position error, (B, T) m."""
+    diff = heading_frame(robot_pos_w, robot_root_mat_w, root) - heading_frame(
+        ref_pos_w, ref_root_mat_w, root
+    )
+    return diff.norm(dim=-1).mean(-1)
+
+
+def displacement_error_m(
+    robot_root_w: Tensor, ref_root_w: Tensor, window: int, since: Tensor | None = None
+) -> Tensor:
+    """|robot's - reference's horizontal root displacement| over the last `window` frames.
+
+    At frame t the displacement is taken from frame max(t - window, since, 0) (never after t),
+    so the first frames compare a shorter stretch. Shapes (B, T, 3) twice, since (B,) -> (B, T).
+    """
+    b, t = robot_root_w.shape[:2]
+    now = torch.arange(t, device=robot_root_w.device).expand(b, t)
+    start = (now - window).clamp_min(0)
+    if since is not None:
+        start = torch.minimum(torch.maximum(start, since[:, None]), now)
+    idx = start[..., None].expand(b, t, 2)
+    robot_xy, ref_xy = robot_root_w[..., :2], ref_root_w[..., :2]
+    d_robot = robot_xy - robot_xy.gather(1, idx)
+    d_ref = ref_xy - ref_xy.gather(1, idx)
+    return (d_robot - d_ref).norm(dim=-1)
+
+
+def frame_failures(
+    data: dict[str, Tensor],
+    cfg: EvalCfg,
+    end_effectors: Tensor,
+    terrain: bool,
+    dt_s: float = 0.02,
+    root: int = 0,
+    since: Tensor | None = None,
+) -> dict[str, Tensor]:
+    """Each term of the deviation criterion, (B, T) bool, in `FAILURE_TERMS` order.
+
+    Args:
+        data: Trajectories: `robot_body_pos_w`, `ref_body_pos_w` (B, T, K, 3);
+            `robot_root_mat_w`, `ref_root_mat_w` (B, T, 3, 3).
+        cfg: The thresholds.
+        end_effectors: Keypoint indices of the end effectors (E,).
+        terrain: Score the world-frame root position too (Terrain split).
+        dt_s: Frame period.
+        root: Index of the root keypoint.
+        since: First frame (B,) the displacement term may look back to (recovery windows).
+    """
+    rp, fp = data["robot_body_pos_w"], data["ref_body_pos_w"]
+    rm, fm = data["robot_root_mat_w"], data["ref_root_mat_w"]
+    ee_err = (rp[:, :, end_effectors, 2] - fp[:, :, end_effectors, 2]).abs()
+    window = round(cfg.displacement_window_s / dt_s)
+    root_err = (rp[:, :, root] - fp[:, :, root]).norm(dim=-1)
+    return {
+        "fall_height": (rp[:, :, root, 2] - fp[:, :, root, 2]).abs() > cfg.fall_height_m,
+        # The z component of gravity in the root frame is -R[2, 2].
+        "fall_tilt": (rm[..., 2, 2] - fm[..., 2, 2]).abs() > cfg.fall_tilt,
+        "fall_end_effector": (ee_err > cfg.fall_end_effector_height_m).any(-1),
+        "pose": pose_error_m(rp, rm, fp, fm, root) > cfg.pose_error_m,
+        "displacement": displacement_error_m(rp[:, :, root], fp[:, :, root], window, since)
+        > cfg.displacement_error_m,
+        "terrain_root": (root_err > cfg.terrain_root_error_m) & terrain,
+    }
+
+
+def any_failure(terms: dict[str, Tensor], names: tuple[str, ...] = FAILURE_TERMS) -> Tensor:
+    """Frames (B, T) where any of the terms `names` fails."""
+    return torch.stack([terms[n] for n in names]).any(0)
+
+
+def first_failure(terms: dict[str, Tensor], valid: Tensor) -> tuple[Tensor, Tensor]:
+    """Index into `FAILURE_TERMS` (B,) and frame (B,) of each clip's first failure, -1 if none.
+
+    When several terms fail on that frame the first in `FAILURE_TERMS` order is named.
+    """
+    stacked = torch.stack([terms[n] for n in FAILURE_TERMS], -1) & valid[..., None]
+    bad = stacked.any(-1)
+    none = torch.full((bad.shape[0],), -1, dtype=torch.long, device=bad.device)
+    first = torch.where(bad.any(1), bad.float().argmax(1), none)
+    row = stacked[torch.arange(len(first)), first.clamp_min(0)]
+    term = torch.where(first >= 0, row.float().argmax(-1), none)
+    return term, first
+
+
 def success(failed: Tensor, valid: Tensor) -> Tensor:
     """A clip succeeds iff no valid frame failed (a fall fails; the clip is still scored)."""
     return ~(failed & valid).any(1)
 
 
 def recovered(failed: Tensor, valid: Tensor, hold_frames: int) -> Tensor:
-    """Fall SR: the clip ends with at least `hold_frames` consecutive frames of tracking.
+    """Fall SR: the last `hold_frames` valid frames of each clip all pass, (B,) bool.
 
-    Being down at the start is allowed; success needs the robot up and tracking from some frame
-    to the clip's end, for `hold_frames` frames or more.
+    Being down at the start is allowed. `failed` must come from `frame_failures` with
+    `since = recovery_start(valid, hold_frames)`, so the displacement term inside the window
+    compares only what happened after the robot was up. A clip shorter than the window fails.
     """
-    bad = failed & valid
     t = torch.arange(failed.shape[1], device=failed.device).expand_as(failed)
-    last_bad = torch.where(bad, t, torch.full_like(t, -1)).amax(1)
-    length = valid.sum(1)
-    return (length - 1 - last_bad) >= hold_frames
+    start = recovery_start(valid, hold_frames)
+    window = valid & (t >= start[:, None])
+    return ~(failed & window).any(1) & (valid.sum(1) >= hold_frames)
+
+
+def recovery_start(valid: Tensor, hold_frames: int) -> Tensor:
+    """First frame (B,) of the final `hold_frames` valid frames of each clip."""
+    return (valid.sum(1) - hold_frames).clamp_min(0)

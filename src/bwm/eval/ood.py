@@ -4,7 +4,11 @@ Each generator takes a clip and a seeded generator and returns a new clip labell
 kind in `meta["ood_kind"]`, plus the frames it altered in `meta["ood_frames"]` so an audit can
 look exactly there. The perturbations are the families the paper names: self-penetration,
 retargeting artefacts (joint jumps, foot skating, ground penetration, flipped frames), speeds
-no G1 can follow, and poses beyond the joint limits.
+no G1 can follow, and poses beyond the joint limits. Beside these local glitches (a 1-2.5 s
+stretch of an otherwise plausible clip) come whole-clip kinds: the entire clip beyond the joint
+limits, the entire clip self-penetrating, the entire clip at 3x speed, so the OOD split is not
+mostly an in-distribution clip with a short glitch. Whole-clip kinds ramp in over the first
+`ramp_s` so the robot is not started inside its own body or past its limits.
 """
 
 from __future__ import annotations
@@ -33,14 +37,18 @@ class OODCfg:
     """Number of joint jumps."""
     skate_amplitude_m: float = 0.25
     """Root sway at 3 Hz while the feet stay planted in the reference."""
-    sink_m: float = 0.25
-    """How far the whole body is pushed into the ground."""
+    sink_m: float = 0.35
+    """How far the whole body is pushed into the ground (beyond the 0.25 m fall test)."""
     flip_frames: int = 4
     """Consecutive frames whose root is turned by 180 degrees about z."""
     time_compression: float = 4.0
     """Speed-up factor of the 'speed' kind."""
     limit_gain: float = 2.5
     """Joint offsets from the default pose are multiplied by this (and pushed past limits)."""
+    whole_clip_speed: float = 3.0
+    """Speed-up factor of the whole-clip 'too_fast_3x' kind."""
+    ramp_s: float = 0.5
+    """Whole-clip kinds blend in over this long from the clip's start."""
 
 
 def _segment(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -53,6 +61,13 @@ def _segment(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> tuple[np.ndarr
     return frames, w
 
 
+def _whole(m: Motion, cfg: OODCfg) -> tuple[np.ndarray, np.ndarray]:
+    """Every frame, and a weight that ramps 0..1 over `ramp_s` and then stays 1."""
+    t = np.arange(m.num_frames) / m.fps
+    w = np.clip(t / cfg.ramp_s, 0.0, 1.0)
+    return np.arange(m.num_frames), np.sin(0.5 * np.pi * w) ** 2
+
+
 def _with(m: Motion, kind: str, frames: np.ndarray, **arrays: np.ndarray) -> Motion:
     meta = dict(m.meta, ood_kind=kind, ood_frames=[int(frames[0]), int(frames[-1])])
     return replace(m, name=f"{m.name}__ood_{kind}", meta=meta, **arrays)
@@ -60,14 +75,22 @@ def _with(m: Motion, kind: str, frames: np.ndarray, **arrays: np.ndarray) -> Mot
 
 def self_penetration(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> Motion:
     """Both arms swung across the torso, elbows folded: the forearms pass through the body."""
-    frames, w = _segment(m, cfg, gen)
+    return _crossed_arms(m, cfg, *_segment(m, cfg, gen), "self_penetration")
+
+
+def self_penetration_clip(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> Motion:
+    """The forearms inside the torso for the whole clip."""
+    return _crossed_arms(m, cfg, *_whole(m, cfg), "self_penetration_clip")
+
+
+def _crossed_arms(m: Motion, cfg: OODCfg, frames: np.ndarray, w: np.ndarray, kind: str) -> Motion:
     q = m.joint_pos.copy()
     for side, sign in (("left", -1.0), ("right", 1.0)):
         roll = m.joint_names.index(f"{side}_shoulder_roll_joint")
         elbow = m.joint_names.index(f"{side}_elbow_joint")
         q[:, roll] += w * (sign * cfg.arm_cross_rad - q[:, roll])
         q[:, elbow] += w * (1.9 - q[:, elbow])
-    return _with(m, "self_penetration", frames, joint_pos=q)
+    return _with(m, kind, frames, joint_pos=q)
 
 
 def joint_jumps(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> Motion:
@@ -112,15 +135,31 @@ def too_fast(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> Motion:
     return _with(fast, "too_fast", np.arange(fast.num_frames))
 
 
+def too_fast_3x(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> Motion:
+    """The whole clip at `whole_clip_speed` times its speed."""
+    fast = resample(replace(m, fps=m.fps * cfg.whole_clip_speed), m.fps)
+    return _with(fast, "too_fast_3x", np.arange(fast.num_frames))
+
+
 def beyond_limits(
     m: Motion, cfg: OODCfg, gen: np.random.Generator, *, default: np.ndarray | None = None
 ) -> Motion:
     """Joint excursions from the default pose amplified over a stretch, far past the limits."""
-    frames, w = _segment(m, cfg, gen)
+    return _amplified(m, cfg, *_segment(m, cfg, gen), "beyond_limits", default)
+
+
+def beyond_limits_clip(m: Motion, cfg: OODCfg, gen: np.random.Generator) -> Motion:
+    """Joint excursions amplified past the limits for the whole clip."""
+    return _amplified(m, cfg, *_whole(m, cfg), "beyond_limits_clip", None)
+
+
+def _amplified(
+    m: Motion, cfg: OODCfg, frames: np.ndarray, w: np.ndarray, kind: str, default
+) -> Motion:
     base = m.joint_pos.mean(0) if default is None else default
     q = m.joint_pos + (cfg.limit_gain - 1.0) * w[:, None] * (m.joint_pos - base)
     q[frames] += np.sign(m.joint_pos[frames] - base) * 0.6 * w[frames, None]
-    return _with(m, "beyond_limits", frames, joint_pos=q)
+    return _with(m, kind, frames, joint_pos=q)
 
 
 OOD_KINDS: dict[str, Callable[[Motion, OODCfg, np.random.Generator], Motion]] = {
@@ -131,6 +170,9 @@ OOD_KINDS: dict[str, Callable[[Motion, OODCfg, np.random.Generator], Motion]] = 
     "flipped_frames": flipped_frames,
     "too_fast": too_fast,
     "beyond_limits": beyond_limits,
+    "beyond_limits_clip": beyond_limits_clip,
+    "self_penetration_clip": self_penetration_clip,
+    "too_fast_3x": too_fast_3x,
 }
 """Every OOD family, in a fixed order (the split cycles through them)."""
 

@@ -1,35 +1,95 @@
-"""Deterministic policies for evaluation, loaded from any `bwm train` checkpoint.
+"""The policies evaluation runs: trained checkpoints, `hold`, and external peers.
 
-The BWM runs through the deployed `Controller` with its filter at R_safe (paper 4.1: the filter
-is part of the controller, R_safe = 3 unless told otherwise; `inf` switches it off); the MLP
-baseline acts with its mean.
+Every policy acts through one small protocol, `EvalActor`: `act(obs, robot, ref)` returns the
+action in bwm's action space (PD target = default + action_scale * action) with the filter's
+firing flag and M^2 (zeros for policies without a filter). The BWM runs through the deployed
+`Controller` with its filter at R_safe (paper 4.1: the filter is part of the controller,
+R_safe = 3 unless told otherwise; `inf` switches it off); the MLP baseline acts with its mean;
+`hold` holds the default pose (the do-nothing row every table should have); a peer tracker is
+adapted by `bwm.eval.peers`. Building a network from a checkpoint is the caller's job
+(`bwm.cli.eval`), so evaluation needs no part of the training stack.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from pathlib import Path
+from typing import Any, Protocol
 
 import torch
 from torch import Tensor
 
-from bwm.checkpoint import load_checkpoint
 from bwm.controller import Controller
-from bwm.filter import R_SAFE, FilterCfg
-from bwm.train.factory import build_policy
+
+HOLD = "hold"
+"""Name of the built-in do-nothing policy."""
+
+
+class EvalActor(Protocol):
+    """A batch of deterministic policies as evaluation drives them."""
+
+    name: str
+    """Row label in Table 3 and the per-clip JSON."""
+
+    def reset(self, mask: Tensor) -> None:
+        """Temporal reset of the environments in `mask` (B,) bool."""
+
+    def act(self, obs: Any, robot: Any, ref: Any) -> tuple[Tensor, Tensor, Tensor]:
+        """(action (B, 29), filter fired (B,) bool, M^2 (B,)) for the current step."""
+
+
+def _no_filter(n: int) -> tuple[Tensor, Tensor]:
+    return torch.zeros(n, dtype=torch.bool), torch.zeros(n)
+
+
+@dataclass
+class HoldPolicy:
+    """PD targets at the default pose: action 0 whatever the reference does."""
+
+    name: str = HOLD
+    num_joints: int = 29
+
+    def reset(self, mask: Tensor) -> None:
+        """Nothing to reset."""
+
+    def act(self, obs, robot=None, ref=None) -> tuple[Tensor, Tensor, Tensor]:
+        """Zero action."""
+        n = obs.state.shape[0]
+        return (torch.zeros(n, self.num_joints), *_no_filter(n))
+
+
+@dataclass
+class PeerActor:
+    """A peer tracker (`bwm.eval.peers.PeerPolicy`) as an `EvalActor`."""
+
+    peer: Any
+    """Has `name`, `reset(mask)` and `act(obs, robot, ref) -> (B, 29)`."""
+
+    @property
+    def name(self) -> str:
+        """The peer's name."""
+        return self.peer.name
+
+    def reset(self, mask: Tensor) -> None:
+        """Restart the peer's own clock in `mask`."""
+        self.peer.reset(mask)
+
+    @torch.no_grad()
+    def act(self, obs, robot, ref) -> tuple[Tensor, Tensor, Tensor]:
+        """The peer's action; it has no filter."""
+        action = self.peer.act(obs, robot, ref)
+        return (action, *_no_filter(action.shape[0]))
 
 
 @dataclass
 class EvalPolicy:
-    """One checkpoint, acting for a batch of environments."""
+    """One trained checkpoint, acting for a batch of environments."""
 
     name: str
     """Label in reports (file stem, plus the radius for the BWM)."""
     kind: str
     """"bwm" or "mlp"."""
     module: torch.nn.Module
-    """The trained actor-critic."""
+    """The trained actor-critic (`action_mean` for the MLP, `.model` for the BWM)."""
     controller: Controller | None
     """The deployed step (BWM only)."""
 
@@ -39,29 +99,12 @@ class EvalPolicy:
             self.controller.reset(mask)
 
     @torch.no_grad()
-    def act(self, obs) -> tuple[Tensor, Tensor, Tensor]:
+    def act(self, obs, robot=None, ref=None) -> tuple[Tensor, Tensor, Tensor]:
         """(action (B, 29), filter fired (B,), M^2 (B,)) for the observation."""
         if self.controller is None:
             d = {"window": obs.window, "state": obs.state, "prev_action": obs.prev_action}
             mean = self.module.action_mean(d)
-            zeros = torch.zeros(mean.shape[0])
-            return mean, zeros.bool(), zeros
+            return (mean, *_no_filter(mean.shape[0]))
         self.controller.reset(obs.episode_start)
         res = self.controller.step(obs.window, obs.state, a_prev=obs.prev_action)
         return res.action, res.fired, res.m2
-
-
-def load_eval_policy(path: str | Path, num_envs: int, r_safe: float = R_SAFE) -> EvalPolicy:
-    """The policy in checkpoint `path` for `num_envs` environments."""
-    ck = load_checkpoint(path)
-    cfg = ck["train_cfg"]
-    critic_dim = ck["policy"]["critic.net.0.weight"].shape[1]
-    module = build_policy(cfg, critic_dim)
-    module.load_state_dict(ck["policy"])
-    module.eval()
-    stem = Path(path).stem if Path(path).stem != "latest" else Path(path).parent.name
-    if cfg.policy == "mlp":
-        return EvalPolicy(f"{stem} (MLP)", "mlp", module, None)
-    label = "off" if math.isinf(r_safe) else f"{r_safe:g}"
-    ctrl = Controller(module.model, FilterCfg(r_safe=r_safe), num_envs)
-    return EvalPolicy(f"{stem} (BWM, R_safe {label})", "bwm", module, ctrl)

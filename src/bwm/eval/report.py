@@ -5,8 +5,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
+from bwm.atomic import atomic_write, atomic_write_text
 from bwm.report import markdown_table
 
 SPLIT_NAMES = {"standard": "Standard", "terrain": "Terrain", "ood": "OOD", "fall": "Fall"}
@@ -20,19 +22,63 @@ SPLIT_COLUMNS: dict[str, tuple[tuple[str, str], ...]] = {
 }
 
 
+PAPER_TABLE3: dict[str, dict[str, dict[str, float]]] = {
+    # paper Table 3: MuJoCo sim-to-sim on the paper's own corpus (AMASS, Bones-Seed,
+    # MotionMillion), simulator settings and success criterion; the scale of the goal only.
+    "GigaBrain-WBC-0.5": {
+        "standard": {"mpkpe_mm": 76.6, "root_vel_mm_s": 211.1, "success": 96.3},
+        "terrain": {"mpkpe_mm": 93.3, "root_pos_mm": 100.7, "success": 81.3},
+        "ood": {"mpkpe_mm": 158.0, "success": 83.1},
+        "fall": {"success": 99.3, "jerk_rad_s3": 1050.6},
+    },
+    "SONIC": {
+        "standard": {"mpkpe_mm": 82.3, "root_vel_mm_s": 189.6, "success": 94.1},
+        "terrain": {"mpkpe_mm": 331.2, "root_pos_mm": 294.7, "success": 15.3},
+        "ood": {"mpkpe_mm": 327.6, "success": 50.0},
+        "fall": {"success": 5.9, "jerk_rad_s3": 1295.5},
+    },
+    "HoloMotion-1": {
+        "standard": {"mpkpe_mm": 109.4, "root_vel_mm_s": 121.3, "success": 89.0},
+        "terrain": {"mpkpe_mm": 330.0, "root_pos_mm": 280.7, "success": 18.7},
+        "ood": {"mpkpe_mm": 248.7, "success": 67.7},
+        "fall": {"success": 0.7, "jerk_rad_s3": 2000.0},
+    },
+    "Humanoid-GPT": {
+        "standard": {"mpkpe_mm": 90.9, "root_vel_mm_s": 205.8, "success": 91.9},
+        "terrain": {"mpkpe_mm": 283.3, "root_pos_mm": 326.7, "success": 14.0},
+        "ood": {"mpkpe_mm": 208.0, "success": 70.6},
+        "fall": {"success": 2.9, "jerk_rad_s3": 3598.1},
+    },
+}
+"""The paper's own Table 3 rows, printed under the measured ones."""
+PAPER_MARK = "(paper, other corpus and simulator)"
+PERCENT_KEYS = ("success", "fell")
+
+
 def summarize(rows: list[dict]) -> dict[str, float]:
-    """Means over clips of every numeric metric; SR in percent."""
+    """Means over clips of every metric numeric in all rows; SR and fall rate in percent."""
     if not rows:
         return {}
     keys = [k for k, v in rows[0].items() if isinstance(v, float)]
+    keys = [k for k in keys if all(isinstance(r.get(k), float) for r in rows)]
     out = {k: sum(r[k] for r in rows) / len(rows) for k in keys}
-    out["success"] *= 100.0
+    for k in PERCENT_KEYS:
+        if k in out:
+            out[k] *= 100.0
     out["clips"] = float(len(rows))
     return out
 
 
-def table3(results: dict[str, dict[str, list[dict]]]) -> str:
-    """Markdown table: one row per policy, the deciding metrics of each split evaluated."""
+def table3(
+    results: dict[str, dict[str, list[dict]]],
+    notes: Sequence[str] = (),
+    paper_rows: bool = False,
+) -> str:
+    """Markdown table: one row per policy, the deciding metrics of each split evaluated.
+
+    With `paper_rows` the paper's own rows follow the measured ones, marked as such; `notes`
+    are printed under the table (thresholds, physics, what was not held out).
+    """
     splits = [s for s in SPLIT_COLUMNS if any(s in r for r in results.values())]
     header = ["policy"] + [
         f"{SPLIT_NAMES[s]} {label}" for s in splits for _, label in SPLIT_COLUMNS[s]
@@ -44,24 +90,55 @@ def table3(results: dict[str, dict[str, list[dict]]]) -> str:
             means = summarize(per_split.get(s, []))
             row += [means.get(key, math.nan) for key, _ in SPLIT_COLUMNS[s]]
         rows.append(row)
+    if paper_rows:
+        for name, per_split in PAPER_TABLE3.items():
+            row = [f"{name} {PAPER_MARK}"]
+            for s in splits:
+                row += [per_split[s].get(key, math.nan) for key, _ in SPLIT_COLUMNS[s]]
+            rows.append(row)
     note = (
-        "MPKPE, RootPos in mm, RootVel in mm/s, Jerk in rad/s^3, SR in %. SR† on Fall is a "
-        "recovery rate."
+        "MPKPE (about each side's root), RootPos in mm, RootVel in mm/s, Jerk in rad/s^3, SR in "
+        "%. SR† on Fall is a recovery rate."
     )
-    return markdown_table(header, rows) + "\n" + note
+    return "\n".join([markdown_table(header, rows), note, *notes])
 
 
-def write_rows(results: dict[str, dict[str, list[dict]]], out: Path) -> tuple[Path, Path]:
-    """Per-clip rows of every policy and split as CSV and JSON."""
+def perturb_table(results: dict[str, list[dict]]) -> str:
+    """Falls under random pelvis pushes on the Standard split, one row per policy."""
+    header = ["policy", "rollouts", "falls", "fall %", "SR %", "MPKPE"]
+    rows = []
+    for policy, clips in results.items():
+        means = summarize(clips)
+        falls = sum(int(r["fell"]) for r in clips)
+        row = [policy, len(clips), falls, means.get("fell", math.nan)]
+        rows.append([*row, means.get("success", math.nan), means.get("mpkpe_mm", math.nan)])
+    return markdown_table(header, rows)
+
+
+def write_rows(
+    results: dict[str, dict[str, list[dict]]], out: Path, meta: dict | None = None
+) -> tuple[Path, Path]:
+    """Per-clip rows of every policy and split as CSV and JSON.
+
+    `eval_clips.json` is the flat list of rows; with `meta`, `eval.json` holds the same rows
+    under "rows" beside "meta" (physics, thresholds, what each policy trained in).
+    """
     out.mkdir(parents=True, exist_ok=True)
     flat = [{"split": s, **r} for per in results.values() for s, rows in per.items() for r in rows]
     json_path, csv_path = out / "eval_clips.json", out / "eval_clips.csv"
-    json_path.write_text(json.dumps(flat, indent=1) + "\n")
+    atomic_write_text(json_path, json.dumps(flat, indent=1) + "\n")
+    if meta is not None:
+        atomic_write_text(out / "eval.json", json.dumps({"meta": meta, "rows": flat}, indent=1))
     if flat:
-        with open(csv_path, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(flat[0]))
-            writer.writeheader()
-            writer.writerows(flat)
+        fields = list(dict.fromkeys(k for r in flat for k in r))
+
+        def write(path: Path) -> None:
+            with open(path, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=fields)
+                writer.writeheader()
+                writer.writerows(flat)
+
+        atomic_write(csv_path, write)
     return csv_path, json_path
 
 

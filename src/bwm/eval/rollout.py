@@ -1,10 +1,12 @@
-"""Full-length sim-to-sim rollouts in MuJoCo and the per-clip scores of paper 4.1.
+"""Full-length sim-to-sim rollouts and the per-clip scores of paper 4.1.
 
 Every clip is played to its end whatever happens (no terminations, no resets), with the
-root-translation block zero, no noise and no randomization (`bwm.env.config.eval_cfg`). A frame
-fails by the same deviation criterion the environment terminates on (computed here without the
-training-time recovery suppression); SR fails a clip on any failed frame, and on the Fall split
-success means the clip ends with `recovery_hold_s` of tracking.
+root-translation block zero, no noise and no randomization. The environment is built by a
+higher layer (`bwm.cli.eval` builds the tracking environment with its evaluation config and
+physics profile) and reaches this module as a factory; rollouts talk to it only through the
+small `EvalEnv` protocol. A frame fails by the deviation criterion of `bwm.eval.metrics`;
+SR fails a clip on any failed frame, and on the Fall split success means the last
+`recovery_hold_s` pass the whole criterion.
 """
 
 from __future__ import annotations
@@ -12,139 +14,241 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import zlib
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Literal
+from typing import Any, Protocol
 
 import torch
+from torch import Tensor
 
 from bwm.errors import BwmInputError
 from bwm.eval import metrics as mt
-from bwm.filter import R_SAFE
+from bwm.eval.config import EvalCfg
+from bwm.eval.policy import EvalActor
 from bwm.motion.corpus import Corpus
 
-RECOVERY_HOLD_S = 2.0  # issue 7: Fall SR needs at least 2 s of tracking at the end
+
+class EvalEnv(Protocol):
+    """What a rollout needs of a batched tracking environment (`TrackingEnv` is one)."""
+
+    num_envs: int
+    robot: Any
+    """The embodiment (`bwm.robots.Robot`): tracked and end-effector body names."""
+    lib: Any
+    """The motion library: `clip_len` (num_clips,) frames per clip."""
+    sim: Any
+    """The simulator: `set_external_wrench` for pushes."""
+    scene_info: Any
+    """`bwm.sim.SceneInfo`: physics step, decimation, body ids."""
+
+    def set_motion(
+        self, env_ids: Tensor, clip_ids: Tensor, start_frames: Tensor, fallen: Tensor | bool
+    ) -> Any:
+        """Play clips from frames in envs (optionally from fallen poses); the observation."""
+
+    def step(self, action: Tensor) -> tuple[Any, Tensor, Tensor, dict]:
+        """One control period; (observation, reward, done, info)."""
+
+    def robot_state(self) -> Any:
+        """The robot on the tracked bodies (a `TrackState`)."""
+
+    def reference_state(self) -> Any:
+        """The reference at each env's current frame (a `TrackState`)."""
 
 
-@dataclass(frozen=True, kw_only=True)
-class EvalCfg:
-    """How a split is evaluated."""
-
-    r_safe: float = R_SAFE  # paper 4.1: evaluated at the deployment radius
-    """Safety radius of the BWM's filter (inf: filter off)."""
-    batch_envs: int = 8
-    """Clips rolled out together in one environment batch."""
-    workers: int = 2
-    """Processes (each with its own MuJoCo environment batch)."""
-    recovery_hold_s: float = RECOVERY_HOLD_S
-    """Fall split: tracking needed at the end of a clip to count as recovered."""
-    seed: int = 0
-    """Seed of the fallen poses."""
-    backend: Literal["local", "ray"] = "local"
-    """A local process pool, or the same chunks as Ray tasks (`RAY_ADDRESS` names a cluster;
-    local Ray when unset; needs the `ray` extra)."""
-
-    def __post_init__(self) -> None:
-        if self.batch_envs < 1 or self.workers < 1:
-            raise ValueError("batch_envs and workers must be >= 1")
+EnvFactory = Callable[[Corpus, int], EvalEnv]
+"""(corpus, num_envs) -> environment; must be picklable for the worker processes."""
+ActorFactory = Callable[[int], EvalActor]
+"""num_envs -> policy; must be picklable for the worker processes."""
 
 
-def _record(env, info: dict, fired, m2) -> dict[str, torch.Tensor]:
-    from bwm.env.terminations import deviation_terms
-
-    robot, ref = env.robot_state(), env.reference_state()
-    no_gate = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
-    dev = deviation_terms(robot, ref, env.idx, env.cfg.terminations, no_gate)
-    keys = (
-        "robot_body_pos_w",
-        "ref_body_pos_w",
-        "robot_root_pos_w",
-        "ref_root_pos_w",
-        "robot_root_lin_vel_w",
-        "ref_root_lin_vel_w",
-        "robot_joint_pos",
-    )
-    row = {k: info[k].detach().cpu() for k in keys}
-    row.update(failed=torch.stack(list(dev.values())).any(0).cpu(), fired=fired.cpu(), m2=m2.cpu())
-    return row
+def control_dt_s(env: EvalEnv) -> float:
+    """Seconds per environment step."""
+    return float(env.scene_info.timestep_s * env.scene_info.decimation)
 
 
-def rollout_batch(env, policy, clip_ids: torch.Tensor, fallen: bool) -> dict[str, torch.Tensor]:
+def _record(robot, ref, fired: Tensor, m2: Tensor, n: int) -> dict[str, Tensor]:
+    r = robot.root_index
+    return {
+        "robot_body_pos_w": robot.body_pos_w[:n].cpu(),
+        "ref_body_pos_w": ref.body_pos_w[:n].cpu(),
+        "robot_root_mat_w": robot.body_mat_w[:n, r].cpu(),
+        "ref_root_mat_w": ref.body_mat_w[:n, r].cpu(),
+        "robot_root_lin_vel_w": robot.body_lin_vel_w[:n, r].cpu(),
+        "ref_root_lin_vel_w": ref.body_lin_vel_w[:n, r].cpu(),
+        "robot_joint_pos": robot.joint_pos[:n].cpu(),
+        "fired": fired[:n].cpu(),
+        "m2": m2[:n].cpu(),
+    }
+
+
+def push_schedule(steps: int, dt_s: float, cfg: EvalCfg, seed: int) -> Tensor:
+    """Horizontal pelvis force per step (steps, 3) in N: pushes at random times and angles."""
+    gen = torch.Generator().manual_seed(seed)
+    force = torch.zeros(steps, 3)
+    lo, hi = cfg.push_interval_s
+    width = max(1, round(cfg.push_duration_s / dt_s))
+    t = lo + (hi - lo) * float(torch.rand(1, generator=gen))
+    while round(t / dt_s) < steps:
+        k = round(t / dt_s)
+        angle = 2 * math.pi * float(torch.rand(1, generator=gen))
+        f_lo, f_hi = cfg.push_force_n
+        mag = f_lo + (f_hi - f_lo) * float(torch.rand(1, generator=gen))
+        force[k : k + width, 0] = mag * math.cos(angle)
+        force[k : k + width, 1] = mag * math.sin(angle)
+        t += lo + (hi - lo) * float(torch.rand(1, generator=gen))
+    return force
+
+
+def rollout_batch(
+    env: EvalEnv,
+    policy: EvalActor,
+    clip_ids: Tensor,
+    fallen: bool,
+    pushes: Tensor | None = None,
+) -> dict[str, Tensor]:
     """Play clips `clip_ids` (B <= env.num_envs) from frame 0 to their ends.
 
-    Returns (B, T, ...) arrays stacked over steps plus `valid` (B, T).
+    Args:
+        env: The environment.
+        policy: Acts on the observation and on the robot's and reference's state.
+        clip_ids: Clip per rollout (B,).
+        fallen: Start from fallen poses (Fall split).
+        pushes: Pelvis force (B, T, 3) in N per step, or None.
+
+    Returns:
+        (B, T, ...) arrays stacked over steps plus `valid` (B, T).
     """
     n = len(clip_ids)
     ids = torch.arange(n)
     obs = env.set_motion(ids, clip_ids, torch.zeros(n, dtype=torch.long), fallen)
     policy.reset(torch.ones(env.num_envs, dtype=torch.bool))
     lengths = env.lib.clip_len[clip_ids].cpu()
+    pelvis = torch.as_tensor(env.scene_info.body_ids((env.robot.root_body,)))
     rows = []
-    for _ in range(int(lengths.max()) - 1):
-        action, fired, m2 = policy.act(obs)
-        obs, _, _, info = env.step(action)
-        rows.append(_record(env, info, fired, m2))
-    data = {k: torch.stack([r[k][:n] for r in rows], 1) for k in rows[0]}
+    robot, ref = env.robot_state(), env.reference_state()
+    for k in range(int(lengths.max()) - 1):
+        if pushes is not None:
+            force = torch.zeros(env.num_envs, 1, 3)
+            force[:n, 0] = pushes[:, k]
+            env.sim.set_external_wrench(
+                torch.arange(env.num_envs), pelvis, force, torch.zeros_like(force)
+            )
+        action, fired, m2 = policy.act(obs, robot, ref)
+        obs, _, _, _ = env.step(action)
+        robot, ref = env.robot_state(), env.reference_state()
+        rows.append(_record(robot, ref, fired, m2, n))
+    data = {k: torch.stack([r[k] for r in rows], 1) for k in rows[0]}
     data["valid"] = torch.arange(len(rows))[None] < (lengths - 1)[:, None]
     return data
 
 
-def score(data: dict[str, torch.Tensor], fallen: bool, hold_frames: int) -> list[dict]:
-    """Per-clip metrics from a `rollout_batch` result."""
+def end_effector_ids(robot) -> Tensor:
+    """Indices of the robot's end effectors among its tracked bodies."""
+    names = list(robot.tracked_bodies)
+    return torch.tensor([names.index(b) for b in robot.end_effector_bodies])
+
+
+def score(
+    data: dict[str, Tensor],
+    split: str,
+    cfg: EvalCfg,
+    end_effectors: Tensor,
+    dt_s: float = 0.02,
+    root: int = 0,
+) -> list[dict]:
+    """Per-clip metrics and the criterion's verdict from a `rollout_batch` result.
+
+    MPKPE (`mpkpe_mm`) is about each side's root (paper 4.1: root position carries no meaning
+    on flat ground); the world-frame one is `mpkpe_w_mm`.
+    """
     v = data["valid"]
+    fall = split == "fall"
+    hold = round(cfg.recovery_hold_s / dt_s)
+    since = mt.recovery_start(v, hold) if fall else None
+    terms = mt.frame_failures(data, cfg, end_effectors, split == "terrain", dt_s, root, since)
+    failed = mt.any_failure(terms)
+    if fall:
+        ok = mt.recovered(failed, v, hold)
+        t = torch.arange(v.shape[1]).expand_as(v)
+        judged = v & (t >= since[:, None])
+    else:
+        ok, judged = mt.success(failed, v), v
+    term, frame = mt.first_failure(terms, judged)
+    bp, fp = data["robot_body_pos_w"], data["ref_body_pos_w"]
     res = {
-        "mpkpe_mm": mt.mpkpe_mm(data["robot_body_pos_w"], data["ref_body_pos_w"], v),
-        "r_mpkpe_mm": mt.root_relative_mpkpe_mm(
-            data["robot_body_pos_w"], data["ref_body_pos_w"], v
-        ),
-        "root_pos_mm": mt.root_pos_mm(data["robot_root_pos_w"], data["ref_root_pos_w"], v),
+        "mpkpe_mm": mt.root_relative_mpkpe_mm(bp, fp, v, root),
+        "mpkpe_w_mm": mt.mpkpe_mm(bp, fp, v),
+        "root_pos_mm": mt.root_pos_mm(bp[:, :, root], fp[:, :, root], v),
         "root_vel_mm_s": mt.root_vel_mm_s(
             data["robot_root_lin_vel_w"], data["ref_root_lin_vel_w"], v
         ),
-        "jerk_rad_s3": mt.jerk_rad_s3(data["robot_joint_pos"], v),
-        "success": (
-            mt.recovered(data["failed"], v, hold_frames)
-            if fallen
-            else mt.success(data["failed"], v)
-        ).float(),
+        "jerk_rad_s3": mt.jerk_rad_s3(data["robot_joint_pos"], v, dt_s),
+        "success": ok.float(),
+        "fell": (mt.any_failure(terms, mt.FALL_TERMS) & v).any(1).float(),
         "fire_rate": mt.masked_time_mean(data["fired"].float(), v),
         "frames": v.sum(1).float(),
     }
-    return [{k: float(t[i]) for k, t in res.items()} for i in range(v.shape[0])]
-
-
-def _evaluate_chunk(args) -> list[dict]:
-    checkpoint, corpus, clip_names, fallen, cfg, threads = args
-    from bwm.env.config import eval_cfg
-    from bwm.env.env import TrackingEnv
-    from bwm.eval.policy import load_eval_policy
-
-    torch.set_num_threads(threads)
-    env_cfg = eval_cfg()
-    env = TrackingEnv(env_cfg, corpus, min(cfg.batch_envs, len(clip_names)), seed=cfg.seed)
-    policy = load_eval_policy(checkpoint, env.num_envs, cfg.r_safe)
-    names = [c.name for c in corpus.clips]
-    hold = round(cfg.recovery_hold_s / env_cfg.scene.control_dt_s)
     rows = []
-    for start in range(0, len(clip_names), env.num_envs):
-        chunk = clip_names[start : start + env.num_envs]
-        ids = torch.tensor([names.index(c) for c in chunk])
-        for name, row in zip(
-            chunk, score(rollout_batch(env, policy, ids, fallen), fallen, hold), strict=True
-        ):
-            rows.append({"clip": name, "policy": policy.name, **row})
+    for i in range(v.shape[0]):
+        row: dict = {k: float(x[i]) for k, x in res.items()}
+        bad = int(term[i]) >= 0
+        row["failed_term"] = mt.FAILURE_TERMS[int(term[i])] if bad else None
+        row["failed_at_s"] = round(float(frame[i] + 1) * dt_s, 3) if bad else None
+        rows.append(row)
     return rows
 
 
-def evaluate(checkpoint: Path, corpus: Corpus, fallen: bool, cfg: EvalCfg) -> list[dict]:
-    """Score every clip of `corpus`; clips are spread over `cfg.workers` processes."""
+def _evaluate_chunk(args) -> list[dict]:
+    make_env, make_policy, corpus, items, split, cfg, threads, perturb = args
+    torch.set_num_threads(threads)
+    env = make_env(corpus, min(cfg.batch_envs, len(items)))
+    policy = make_policy(env.num_envs)
+    names = [c.name for c in corpus.clips]
+    ee, dt = end_effector_ids(env.robot), control_dt_s(env)
+    root = list(env.robot.tracked_bodies).index(env.robot.root_body)
+    rows = []
+    for start in range(0, len(items), env.num_envs):
+        chunk = items[start : start + env.num_envs]
+        ids = torch.tensor([names.index(c) for c, _ in chunk])
+        pushes = None
+        if perturb:
+            steps = int(env.lib.clip_len[ids].max()) - 1
+            pushes = torch.stack(
+                [push_schedule(steps, dt, cfg, _push_seed(cfg, c, s)) for c, s in chunk]
+            )
+        data = rollout_batch(env, policy, ids, split == "fall", pushes)
+        for (name, seed), row in zip(chunk, score(data, split, cfg, ee, dt, root), strict=True):
+            extra = {"push_seed": seed} if perturb else {}
+            rows.append({"clip": name, "policy": policy.name, **extra, **row})
+    return rows
+
+
+def _push_seed(cfg: EvalCfg, clip: str, k: int) -> int:
+    return (cfg.seed * 1_000_003 + zlib.crc32(clip.encode()) * 31 + k) % (2**63)
+
+
+def evaluate(
+    make_env: EnvFactory,
+    make_policy: ActorFactory,
+    corpus: Corpus,
+    split: str,
+    cfg: EvalCfg,
+    perturb: bool = False,
+) -> list[dict]:
+    """Score every clip of `corpus` as split `split`; clips spread over `cfg.workers` processes.
+
+    With `perturb` each clip is played `cfg.push_seeds` times under random pelvis pushes.
+    """
     by_length = sorted(corpus.clips, key=lambda c: -c.num_frames)
-    workers = max(1, min(cfg.workers, math.ceil(len(by_length) / cfg.batch_envs)))
-    chunks = [[c.name for c in by_length[w::workers]] for w in range(workers)]
+    seeds = range(cfg.push_seeds) if perturb else (None,)
+    items = [(c.name, s) for c in by_length for s in seeds]
+    workers = max(1, min(cfg.workers, math.ceil(len(items) / cfg.batch_envs)))
+    chunks = [items[w::workers] for w in range(workers)]
     # One torch thread per worker: the batched policy step on a few envs is latency-bound and
     # a second thread only contends with the simulator (measured: 5x slower with 2).
-    args = [(checkpoint, corpus, ch, fallen, cfg, 1) for ch in chunks]
+    args = [(make_env, make_policy, corpus, ch, split, cfg, 1, perturb) for ch in chunks]
     if cfg.backend == "ray":
         return _on_ray(args, workers)
     if workers == 1:

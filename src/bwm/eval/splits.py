@@ -1,12 +1,17 @@
 """The four evaluation splits of paper 4.1, built from any corpus manifest.
 
 - standard: flat-ground clips held out from training (a seeded fraction);
-- terrain: clips with terrain, evaluated with their boxes loaded;
+- terrain: terrain clips held out from training (a seeded fraction of each terrain label; a
+  label with a single clip stays in training and is reported as not held out), evaluated with
+  their boxes loaded;
 - ood: implausible references made from the standard clips, cycling through every OOD kind;
-- fall: the standard clips again, started from fallen poses.
+- fall: the standard clips again, started from fallen poses drawn from a bank whose seed
+  stream is disjoint from training's (`bwm.cli.eval` builds both banks and asserts, by qpos,
+  that they share no pose).
 
 `build_splits` writes one corpus manifest per split (so every tool reads them the same way),
-the training manifest of what is left, and `splits.json` saying which split starts fallen.
+the training manifest of what is left, and `splits.json` saying which split starts fallen and
+which terrain labels could not be held out.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bwm.atomic import atomic_write_text
+from bwm.errors import BwmInputError
 from bwm.eval.ood import OOD_KINDS, OODCfg, make_ood
 from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
 from bwm.motion.io import read_motion, write_npz
@@ -32,23 +39,41 @@ class SplitCfg:
 
     standard_fraction: float = 0.25
     """Fraction of the flat clips held out as Standard (at least one)."""
-    ood_per_clip: int = 1
-    """OOD variants made from each Standard clip."""
+    terrain_fraction: float = 0.25
+    """Fraction of each terrain label's clips held out as Terrain (at least one, never all)."""
+    ood_per_clip: int = 2
+    """OOD variants made from each Standard clip (the kinds are cycled through)."""
     seed: int = 0
     """Seed of the hold-out draw and the OOD generators."""
     ood: OODCfg = field(default_factory=OODCfg)
     """Strength of the OOD perturbations."""
 
     def __post_init__(self) -> None:
-        if not 0 < self.standard_fraction < 1:
-            raise ValueError("standard_fraction must be in (0, 1)")
+        if not 0 < self.standard_fraction < 1 or not 0 < self.terrain_fraction < 1:
+            raise ValueError("standard_fraction and terrain_fraction must be in (0, 1)")
+        if self.ood_per_clip < 1:
+            raise ValueError("ood_per_clip must be >= 1")
 
 
-def _hold_out(flat: list[ClipEntry], cfg: SplitCfg) -> list[ClipEntry]:
-    gen = np.random.default_rng(cfg.seed)
-    count = max(1, round(cfg.standard_fraction * len(flat)))
-    picks = sorted(gen.choice(len(flat), size=min(count, len(flat)), replace=False))
-    return [flat[i] for i in picks]
+def _hold_out(clips: list[ClipEntry], fraction: float, gen: np.random.Generator):
+    """A seeded `fraction` of `clips` (at least one; all of them if there is only one)."""
+    count = max(1, round(fraction * len(clips)))
+    picks = sorted(gen.choice(len(clips), size=min(count, len(clips)), replace=False))
+    return [clips[i] for i in picks]
+
+
+def _hold_out_terrain(terrain: list[ClipEntry], cfg: SplitCfg) -> tuple[list[ClipEntry], list[str]]:
+    """Held-out terrain clips per label, and the labels too small to hold out."""
+    gen = np.random.default_rng([cfg.seed, 1])  # a stream apart from the Standard draw's
+    held, kept = [], []
+    for label in sorted({c.label for c in terrain}):
+        clips = [c for c in terrain if c.label == label]
+        if len(clips) < 2:
+            kept.append(label)
+            continue
+        count = min(len(clips) - 1, max(1, round(cfg.terrain_fraction * len(clips))))
+        held += _hold_out(clips, count / len(clips), gen)
+    return held, kept
 
 
 def _ood_clips(standard: list[ClipEntry], out: Path, cfg: SplitCfg, rm: RobotModel):
@@ -81,9 +106,11 @@ def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict
     clips = list(corpus.absolute().clips)
     # Annotation gives every clip a terrain file, empty for flat ground: the label decides.
     flat = [c for c in clips if c.label in (None, "flat")]
-    standard = _hold_out(flat, cfg) if flat else []
-    held = {c.name for c in standard}
-    terrain = [c for c in clips if c.label not in (None, "flat") and c.terrain is not None]
+    gen = np.random.default_rng(cfg.seed)
+    standard = _hold_out(flat, cfg.standard_fraction, gen) if flat else []
+    all_terrain = [c for c in clips if c.label not in (None, "flat") and c.terrain is not None]
+    terrain, not_held = _hold_out_terrain(all_terrain, cfg)
+    held = {c.name for c in standard} | {c.name for c in terrain}
     (out / "ood").mkdir(parents=True, exist_ok=True)
     splits = {
         "standard": Corpus(root=out / "standard", robot=corpus.robot, clips=tuple(standard)),
@@ -111,12 +138,26 @@ def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict
         },
         "train": "train/manifest.json",
         "seed": cfg.seed,
+        "terrain_not_held_out": not_held,
     }
-    (out / "splits.json").write_text(json.dumps(meta, indent=1) + "\n")
+    write_meta(out, meta)
     return splits
+
+
+def write_meta(out: Path, meta: dict) -> None:
+    """Write `splits.json` under `out` atomically."""
+    atomic_write_text(out / "splits.json", json.dumps(meta, indent=1) + "\n")
+
+
+def read_meta(out: Path) -> dict:
+    """`splits.json` of a split folder, or one clear error."""
+    path = out / "splits.json"
+    if not path.is_file():
+        raise BwmInputError(path, "no splits.json", "write the splits with `bwm eval build-splits`")
+    return json.loads(path.read_text())
 
 
 def load_split(out: Path, name: str) -> tuple[Corpus, bool]:
     """A split written by `build_splits`: its corpus and whether it starts fallen."""
-    meta = json.loads((out / "splits.json").read_text())["splits"][name]
+    meta = read_meta(out)["splits"][name]
     return load_corpus(out / meta["manifest"]), bool(meta["fallen_start"])

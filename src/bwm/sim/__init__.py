@@ -33,7 +33,7 @@ def make_sim(
         scene: An already compiled `bwm.sim.scene.SceneModel` (then `scene_cfg` is unused).
 
     Raises:
-        ValueError: On an unknown backend.
+        ValueError: On an unknown backend, or torque actuation on warp.
     """
     from bwm.sim.scene import SceneCfg, SceneModel
 
@@ -43,6 +43,12 @@ def make_sim(
 
         return MujocoSim(scene, num_envs, num_threads=num_threads, device=device)
     if backend == "warp":
+        if scene.cfg.actuation != "position":
+            raise ValueError(
+                f"the warp backend runs position actuators only; physics profile "
+                f"{scene.cfg.profile!r} asks for {scene.cfg.actuation!r} actuation: use "
+                "backend 'mujoco' (evaluation does) or the training profile"
+            )
         from bwm.sim.warp_backend import WarpSim
 
         return WarpSim(scene, num_envs, device=device)

@@ -8,6 +8,10 @@ pass per environment, and its warmstart is not carried between calls, so it woul
 bit-identical to the plain `mj_step` loop that evaluation replays. Each environment owns its
 model copy, which is what per-environment friction, mass and box sizes need.
 
+With the torque actuation of `SceneCfg` the PD law runs here, explicitly, before every
+physics step (tau = clip(kp (q* - q) - kd qdot, +-effort)), so the control loop closes at the
+physics rate as on the robot's motor drivers.
+
 After the substeps each worker runs `mj_kinematics`, `mj_comPos` and `mj_comVel` so body poses
 and velocities describe the state the policy sees (cheap next to a step: no collision, no
 constraint solve), and copies the state into preallocated arrays exposed as torch tensors.
@@ -76,6 +80,11 @@ class MujocoSim(StateViews):
         self._tensors = {k: torch.from_numpy(v) for k, v in self._buf.items()}
         self._ctrl = np.zeros((num_envs, m.nu))
         self._act = scene.actuator_ids
+        self._torque = scene.cfg.actuation == "torque"
+        r = scene.robot
+        self._kp, self._kd = r.stiffness_nm_per_rad, r.damping_nms_per_rad
+        self._effort = r.effort_limit_nm
+        self._jq, self._jd = scene.joint_qpos_adr, scene.joint_dof_adr
         self._box_geoms = scene.box_geom_ids
         self._box_mocap = scene.box_mocap_ids
         # MuJoCo C's midphase reads each body's bounding-volume tree, built at compile time
@@ -100,18 +109,31 @@ class MujocoSim(StateViews):
         b["subtree_com"][i] = d.subtree_com
         b["sensordata"][i] = d.sensordata
 
+    def _pd_steps(self, m: mujoco.MjModel, d: mujoco.MjData, target: np.ndarray, n: int) -> None:
+        """`n` physics steps, each with the PD torque of the state it starts from."""
+        for _ in range(n):
+            tau = self._kp * (target - d.qpos[self._jq]) - self._kd * d.qvel[self._jd]
+            d.ctrl[self._act] = np.clip(tau, -self._effort, self._effort)
+            mujoco.mj_step(m, d)
+
     def _run_chunk(self, envs: range, nstep: int) -> None:
         for i in envs:
             m, d = self.models[i], self.datas[i]
-            d.ctrl[self._act] = self._ctrl[i]
-            mujoco.mj_step(m, d, nstep)
+            if self._torque:
+                self._pd_steps(m, d, self._ctrl[i], nstep)
+            else:
+                d.ctrl[self._act] = self._ctrl[i]
+                mujoco.mj_step(m, d, nstep)
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             mujoco.mj_comVel(m, d)
             self._copy_out(i)
 
     def step(self, pd_targets: torch.Tensor) -> None:
-        """Hold PD targets (num_envs, J) for `decimation` physics steps, then refresh."""
+        """Hold PD targets (num_envs, J) for `decimation` physics steps, then refresh.
+
+        With torque actuation `ctrl` holds torques, so the targets are kept apart.
+        """
         self._ctrl[:] = pd_targets.detach().to("cpu", torch.float64).numpy()
         nstep = self.info.decimation
         if self._pool is None:

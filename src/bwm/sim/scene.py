@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -48,10 +49,23 @@ class SceneCfg:
     """Constraint rows per world on the warp backend (4 per pyramidal contact plus limits)."""
     floor_friction: float = 1.0
     """Floor and box sliding friction; robot geoms have priority so their friction is used."""
+    actuation: Literal["position", "torque"] = "position"
+    """"position": MuJoCo position actuators (PD inside the solver, damping implicit);
+    "torque": motor actuators fed tau = clip(kp (q* - q) - kd qdot, +-effort) computed
+    explicitly before every physics step, as a motor driver does (MuJoCo C backend only)."""
+    cone: Literal["pyramidal", "elliptic"] = "pyramidal"
+    """Friction cone of the contact solver."""
+    profile: str = "training"
+    """Name of this physics profile in reports ("training", "eval" or a user's own)."""
 
     def __post_init__(self) -> None:
         if self.timestep_s <= 0 or self.decimation < 1 or self.num_box_slots < 0:
             raise ValueError(f"bad scene config: {self}")
+        if self.actuation not in ("position", "torque") or self.cone not in (
+            "pyramidal",
+            "elliptic",
+        ):
+            raise ValueError(f"bad actuation or cone in scene config: {self}")
 
     @property
     def control_dt_s(self) -> float:
@@ -59,12 +73,56 @@ class SceneCfg:
         return self.timestep_s * self.decimation
 
 
+def training_physics() -> SceneCfg:
+    """The physics every policy here trains in: position actuators at 200 Hz."""
+    return SceneCfg()
+
+
+def eval_physics() -> SceneCfg:
+    """A physics the policy did not train in, differing the way the robot differs.
+
+    Explicit PD torques at 1 kHz (the motor drivers close the loop at that rate, and the
+    sim-to-sim bridges of holosoma and BeyondMimic do the same) instead of position actuators
+    at 200 Hz, elliptic friction cones, a converged solver and a floor 30 % less grippy.
+    The control rate stays 50 Hz (20 physics steps per control step).
+    """
+    return SceneCfg(
+        timestep_s=0.001,
+        decimation=20,
+        solver_iterations=50,
+        ls_iterations=50,
+        floor_friction=0.7,
+        actuation="torque",
+        cone="elliptic",
+        profile="eval",
+    )
+
+
+PHYSICS_PROFILES = {"training": training_physics, "eval": eval_physics}
+"""Named physics profiles (`bwm eval --physics NAME`)."""
+
+
+def _torque_actuators(spec: mujoco.MjSpec, robot: Robot) -> None:
+    """Turn the robot's position actuators into motors limited to the effort limits."""
+    for i, name in enumerate(robot.joint_names):
+        act = spec.actuator(name)
+        act.set_to_motor()
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = np.array([-1.0, 1.0]) * robot.effort_limit_nm[i]
+
+
 def build_scene_spec(robot: Robot, cfg: SceneCfg) -> mujoco.MjSpec:
     """The robot spec plus floor, box slots, solver options and extra sensors."""
     spec = build_spec(robot, visual_meshes=False)
+    if cfg.actuation == "torque":
+        _torque_actuators(spec, robot)
     spec.option.timestep = cfg.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.cone = (
+        mujoco.mjtCone.mjCONE_ELLIPTIC
+        if cfg.cone == "elliptic"
+        else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    )
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.option.iterations = cfg.solver_iterations
     spec.option.ls_iterations = cfg.ls_iterations

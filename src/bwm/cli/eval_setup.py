@@ -1,0 +1,178 @@
+"""What `bwm eval` builds above the evaluation layer: environments, policies, fallen banks.
+
+`bwm.eval` never imports the environment or the training stack; this module does, and hands
+evaluation picklable factories (`functools.partial` of the functions here) so each worker
+process builds its own environment and policy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, replace
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from bwm.errors import BwmInputError
+from bwm.eval.policy import HOLD, EvalPolicy, HoldPolicy, PeerActor
+from bwm.motion.corpus import Corpus
+from bwm.sim.scene import PHYSICS_PROFILES, SceneCfg, training_physics
+
+EVAL_BANK_STREAM = 1
+"""Random stream of evaluation's fallen-pose bank (training's is 0)."""
+
+
+def physics(name: str) -> SceneCfg:
+    """A named physics profile, or one clear error."""
+    if name not in PHYSICS_PROFILES:
+        raise BwmInputError(
+            None, f"unknown physics profile {name!r}", f"choose from {', '.join(PHYSICS_PROFILES)}"
+        )
+    return PHYSICS_PROFILES[name]()
+
+
+def eval_env_cfg(scene: SceneCfg):
+    """The evaluation environment config on physics `scene`, fallen poses off training's stream."""
+    from bwm.env.config import eval_cfg
+
+    cfg = eval_cfg()
+    return replace(
+        cfg,
+        scene=scene,
+        num_threads=1,
+        fallen=replace(cfg.fallen, bank_stream=EVAL_BANK_STREAM),
+    )
+
+
+def make_env(env_cfg, seed: int, corpus: Corpus, num_envs: int):
+    """A `TrackingEnv` on `corpus` (the `EnvFactory` evaluation calls in each worker)."""
+    from bwm.env.env import TrackingEnv
+
+    return TrackingEnv(env_cfg, corpus, num_envs, seed=seed)
+
+
+def env_factory(scene: SceneCfg, seed: int):
+    """A picklable (corpus, num_envs) -> environment."""
+    return partial(make_env, eval_env_cfg(scene), seed)
+
+
+def _peers():
+    try:
+        from bwm.eval import peers
+    except ImportError:
+        return None
+    return peers
+
+
+def is_peer(spec: str) -> bool:
+    """Whether `spec` names a peer tracker."""
+    peers = _peers()
+    return peers is not None and peers.is_peer_name(spec)
+
+
+def load_checkpoint_policy(path: str | Path, num_envs: int, r_safe: float) -> EvalPolicy:
+    """The deterministic policy in a `bwm train` checkpoint, for `num_envs` environments."""
+    from bwm.checkpoint import load_checkpoint
+    from bwm.controller import Controller
+    from bwm.filter import FilterCfg
+    from bwm.train.factory import build_policy
+
+    ck = load_checkpoint(path)
+    cfg = ck["train_cfg"]
+    critic_dim = ck["policy"]["critic.net.0.weight"].shape[1]
+    module = build_policy(replace(cfg, device="cpu"), critic_dim)
+    module.load_state_dict(ck["policy"])
+    module.eval()
+    stem = Path(path).stem if Path(path).stem != "latest" else Path(path).parent.name
+    if cfg.policy == "mlp":
+        return EvalPolicy(f"{stem} (MLP)", "mlp", module, None)
+    label = "off" if math.isinf(r_safe) else f"{r_safe:g}"
+    ctrl = Controller(module.model, FilterCfg(r_safe=r_safe), num_envs)
+    return EvalPolicy(f"{stem} (BWM, R_safe {label})", "bwm", module, ctrl)
+
+
+def make_policy(spec: str, r_safe: float, num_envs: int):
+    """`hold`, a peer by name, or a checkpoint by path (the `ActorFactory` of a worker)."""
+    if spec == HOLD:
+        return HoldPolicy()
+    if is_peer(spec):
+        return PeerActor(_peers().get_peer(spec, num_envs))
+    return load_checkpoint_policy(spec, num_envs, r_safe)
+
+
+def policy_factory(spec: str, r_safe: float):
+    """A picklable num_envs -> policy; checks up front that the policy exists."""
+    if spec != HOLD and not is_peer(spec) and not Path(spec).is_file():
+        raise BwmInputError(
+            spec,
+            "neither `hold`, a peer tracker nor a checkpoint file",
+            "give `hold`, a peer name (after `bwm data peers`) or a `bwm train` checkpoint",
+        )
+    return partial(make_policy, spec, r_safe)
+
+
+def trained_in(spec: str) -> dict | None:
+    """Physics profile and simulator a checkpoint trained in (None for `hold`).
+
+    Training builds its environment from `EnvCfg()` (the training profile) unless the run's
+    config carries its own environment config.
+    """
+    if spec == HOLD:
+        return None
+    if is_peer(spec):
+        return {"physics": "the peer's own (not bwm's MuJoCo)", "simulator": "not MuJoCo C"}
+    from bwm.checkpoint import load_checkpoint
+
+    cfg = load_checkpoint(spec)["train_cfg"]
+    env = getattr(cfg, "env", None)
+    scene = env.scene if env is not None else training_physics()
+    return {"physics": asdict(scene), "simulator": cfg.sim}
+
+
+def same_physics(a: dict | str, b: SceneCfg) -> bool:
+    """Whether a recorded physics (a `SceneCfg` dict) equals `b`, names aside."""
+    if not isinstance(a, dict):
+        return False
+    other = asdict(b)
+    return {k: v for k, v in a.items() if k != "profile"} == {
+        k: v for k, v in other.items() if k != "profile"
+    }
+
+
+def fall_banks(eval_scene: SceneCfg, seed: int, train_seed: int) -> dict:
+    """Build evaluation's and training's fallen banks and assert they share no pose.
+
+    Returns what `splits.json` records about the Fall bank.
+    """
+    from bwm.env.config import FallenCfg
+    from bwm.env.fallen import FallenBank
+    from bwm.robots import get_robot
+    from bwm.sim.scene import SceneModel
+
+    robot = get_robot("g1")
+    ours = FallenBank.build(
+        SceneModel.build(robot, eval_scene), FallenCfg(bank_stream=EVAL_BANK_STREAM), seed
+    )
+    theirs = FallenBank.build(SceneModel.build(robot, training_physics()), FallenCfg(), train_seed)
+    shared = shared_poses(ours.qpos.numpy(), theirs.qpos.numpy())
+    if shared:
+        raise AssertionError(f"evaluation's fallen bank shares {shared} poses with training's")
+    return {
+        "bank_seed": seed,
+        "bank_stream": EVAL_BANK_STREAM,
+        "bank_size": len(ours.qpos),
+        "train_seed": train_seed,
+        "train_bank_stream": 0,
+        "shared_poses": 0,
+        "physics": eval_scene.profile,
+    }
+
+
+def shared_poses(a: np.ndarray, b: np.ndarray, atol: float = 1e-4) -> int:
+    """Rows of qpos `a` (M, nq) equal, within `atol` everywhere, to some row of `b` (N, nq).
+
+    The root's xy is left out: banks park every pose at the origin.
+    """
+    diff = np.abs(a[:, None, 2:] - b[None, :, 2:]).max(-1)
+    return int((diff <= atol).any(1).sum())
