@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
 
 from bwm.eval.ood import OOD_KINDS, OODCfg, make_ood
-from bwm.eval.splits import SPLITS, SplitCfg, build_splits, load_split
+from bwm.eval.splits import SPLITS, SplitCfg, build_splits, load_split, read_meta
 from bwm.motion.corpus import load_corpus
 from bwm.motion.io import read_motion
 from bwm.motion.kinematics import forward_kinematics
@@ -77,18 +79,66 @@ def test_too_fast_and_beyond_limits(g1_model, walk):
     assert sum(found.joint_limit_frames.values()) > 20
 
 
+def test_whole_clip_kinds_last_the_whole_clip(g1_model, walk):
+    wild = make_ood(walk, "beyond_limits_clip", seed=0)
+    found = findings(g1_model, wild, forward_kinematics(g1_model, wild))
+    assert wild.meta["ood_frames"] == [0, walk.num_frames - 1]
+    assert max(found.joint_limit_frames.values()) > 0.8 * walk.num_frames
+    fast = make_ood(walk, "too_fast_3x", seed=0)
+    assert fast.duration_s == pytest.approx(walk.duration_s / 3, abs=0.02)
+    arms = make_ood(walk, "self_penetration_clip", seed=0)
+    late = slice(int(0.5 * walk.fps), None)  # after the ramp the arms stay crossed
+    roll = walk.joint_names.index("left_shoulder_roll_joint")
+    np.testing.assert_allclose(arms.joint_pos[late, roll], -OODCfg().arm_cross_rad)
+
+
 def test_splits_partition_the_corpus(samples, tmp_path):
     splits = build_splits(samples, tmp_path, SplitCfg(seed=0))
     names = {s: {c.name for c in splits[s].clips} for s in SPLITS}
     train = {c.name for c in load_corpus(tmp_path / "train" / "manifest.json").clips}
     assert names["standard"] and not names["standard"] & train  # held out from training
     assert names["fall"] == names["standard"]
-    assert names["terrain"] == {"motion_crawl_slope"}
+    # The samples have one terrain clip: it stays in training and is reported as such.
+    assert not names["terrain"] and "motion_crawl_slope" in train
+    assert read_meta(tmp_path)["terrain_not_held_out"] == ["platform"]
     kinds = {c.source.split()[0] for c in splits["ood"].clips}
-    assert len(splits["ood"].clips) == len(splits["standard"].clips)
+    assert len(splits["ood"].clips) == 2 * len(splits["standard"].clips)
     assert kinds <= {f"ood:{k}" for k in OOD_KINDS}
     corpus, fallen = load_split(tmp_path, "fall")
     assert fallen and not load_split(tmp_path, "standard")[1]
     assert all(corpus.path(c.motion).is_file() for c in corpus.clips)
     ood, _ = load_split(tmp_path, "ood")
     assert all(ood.path(c.motion).is_file() for c in ood.clips)
+
+
+def test_train_standard_terrain_are_pairwise_disjoint(samples, tmp_path):
+    from bwm.cli.demo import _procedural
+
+    corpus = replace(
+        samples.absolute(), clips=samples.absolute().clips + tuple(_procedural(tmp_path, 2))
+    )
+    splits = build_splits(corpus, tmp_path / "splits", SplitCfg(seed=3))
+    train = {c.name for c in load_corpus(tmp_path / "splits" / "train" / "manifest.json").clips}
+    std, ter = ({c.name for c in splits[s].clips} for s in ("standard", "terrain"))
+    assert std and ter and train
+    assert not (train & std) and not (train & ter) and not (std & ter)
+    assert train | std | ter == {c.name for c in corpus.clips}  # nothing lost
+    by_label = {c.name: c.label for c in corpus.clips}
+    # One of the two seat and stair clips each, one of the three platform clips, is held out.
+    assert sorted(by_label[n] for n in ter) == ["platform", "seat", "stairs"]
+    assert read_meta(tmp_path / "splits")["terrain_not_held_out"] == []
+
+
+def test_fall_bank_shares_no_pose_with_training(g1):
+    from bwm.cli.eval_setup import EVAL_BANK_STREAM, shared_poses
+    from bwm.env.config import FallenCfg
+    from bwm.env.fallen import FallenBank
+    from bwm.sim.scene import SceneModel, training_physics
+
+    scene = SceneModel.build(g1, training_physics())
+    train = FallenBank.build(scene, FallenCfg(bank_size=4), seed=0).qpos.numpy()
+    ours = FallenBank.build(scene, FallenCfg(bank_size=4, bank_stream=EVAL_BANK_STREAM), 0)
+    assert shared_poses(ours.qpos.numpy(), train) == 0
+    # The check can fail: the same stream and seed give the same poses.
+    again = FallenBank.build(scene, FallenCfg(bank_size=4), seed=0).qpos.numpy()
+    assert shared_poses(again, train) == 4

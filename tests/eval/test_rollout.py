@@ -3,7 +3,8 @@
 With PD targets held at the default pose the G1 stands for about a second and then falls
 forward: its PD gains (10 Hz natural frequency) are far softer than the ~240 Nm/rad an ankle
 would need to hold 35 kg upright passively. That gives a known answer on both sides: a short
-clip succeeds, a long one fails, and the long one is still scored to its end.
+clip succeeds, a long one fails, and the long one is still scored to its end. It holds in the
+training physics and in the evaluation physics alike.
 """
 
 from __future__ import annotations
@@ -15,23 +16,14 @@ import pytest
 import torch
 from tests.small_model import SMALL
 
-from bwm.env.config import eval_cfg
-from bwm.env.env import TrackingEnv
-from bwm.eval.rollout import EvalCfg, evaluate, rollout_batch, score
+from bwm.cli.eval_setup import env_factory, eval_env_cfg, make_env, policy_factory
+from bwm.eval.config import EvalCfg
+from bwm.eval.policy import HoldPolicy
+from bwm.eval.rollout import end_effector_ids, evaluate, push_schedule, rollout_batch, score
 from bwm.motion.corpus import ClipEntry, Corpus, save_corpus
 from bwm.motion.io import write_npz
 from bwm.motion.motion import Motion
-
-
-class HoldDefault:
-    """PD targets at the default pose: action 0."""
-
-    def reset(self, mask):
-        pass
-
-    def act(self, obs):
-        n = obs.state.shape[0]
-        return torch.zeros(n, 29), torch.zeros(n, dtype=torch.bool), torch.zeros(n)
+from bwm.sim.scene import eval_physics, training_physics
 
 
 def _still(g1, frames: int, name: str) -> Motion:
@@ -68,19 +60,37 @@ def still_corpus(g1, g1_model, tmp_path_factory):
     return corpus
 
 
-def test_a_fall_fails_the_clip_which_is_still_scored_to_its_end(still_corpus):
-    env = TrackingEnv(eval_cfg(), still_corpus, 2)
-    data = rollout_batch(env, HoldDefault(), torch.tensor([0, 1]), fallen=False)
+@pytest.mark.parametrize("physics", [training_physics, eval_physics])
+def test_a_fall_fails_the_clip_which_is_still_scored_to_its_end(still_corpus, physics):
+    env = make_env(eval_env_cfg(physics()), 0, still_corpus, 2)
+    data = rollout_batch(env, HoldPolicy(), torch.tensor([0, 1]), fallen=False)
     assert data["valid"].sum(1).tolist() == [39, 149]
-    short, long = score(data, fallen=False, hold_frames=100)
-    assert short["success"] == 1.0 and short["mpkpe_mm"] < 50.0
-    assert long["success"] == 0.0 and long["frames"] == 149
+    ee = end_effector_ids(env.robot)
+    short, long = score(data, "standard", EvalCfg(), ee)
+    assert short["success"] == 1.0 and short["mpkpe_w_mm"] < 50.0 and short["fell"] == 0.0
+    assert long["success"] == 0.0 and long["frames"] == 149 and long["fell"] == 1.0
     # The fall shows in the error averaged over the whole clip, not only up to the fall.
     assert long["root_pos_mm"] > 4 * short["root_pos_mm"]
-    first_fail = int(data["failed"][1].float().argmax())
-    assert 40 < first_fail < 120 and data["failed"][1, first_fail:].all()
-    # On the Fall split, tracking to the end for the hold time counts, a fall at the end not.
-    assert [r["success"] for r in score(data, True, 30)] == [1.0, 0.0]
+    assert long["failed_term"] is not None and 0.8 < long["failed_at_s"] < 2.4
+    # On the Fall split the last 0.6 s must pass: the short clip does, the fallen one not.
+    fall = score(data, "fall", EvalCfg(recovery_hold_s=0.6), ee)
+    assert [r["success"] for r in fall] == [1.0, 0.0]
+
+
+def test_pushes_knock_the_held_pose_over_sooner(still_corpus):
+    cfg = EvalCfg(push_interval_s=(0.3, 0.3), push_force_n=(400.0, 400.0))
+    pushes = push_schedule(39, 0.02, cfg, seed=1)
+    on = (pushes.norm(dim=-1) > 0).nonzero().squeeze(-1).tolist()
+    assert on == [*range(15, 20), *range(30, 35)]  # 0.1 s pushes every 0.3 s
+    torch.testing.assert_close(pushes[on].norm(dim=-1), torch.full((10,), 400.0))
+    assert (pushes[:, 2] == 0).all()  # horizontal
+    assert push_schedule(39, 0.02, cfg, seed=1).equal(pushes)  # seeded
+    env = make_env(eval_env_cfg(eval_physics()), 0, still_corpus, 1)
+    ee = end_effector_ids(env.robot)
+    calm = score(rollout_batch(env, HoldPolicy(), torch.tensor([0]), False), "standard", cfg, ee)
+    data = rollout_batch(env, HoldPolicy(), torch.tensor([0]), False, pushes[None])
+    pushed = score(data, "standard", cfg, ee)
+    assert pushed[0]["mpkpe_w_mm"] > calm[0]["mpkpe_w_mm"] + 10.0
 
 
 def test_checkpoints_of_both_policies_evaluate(still_corpus, tmp_path):
@@ -101,15 +111,20 @@ def test_checkpoints_of_both_policies_evaluate(still_corpus, tmp_path):
             mlp_hidden=(64,),
         )
         build_runner(cfg, corpus=still_corpus).learn()
-    rows = evaluate(tmp_path / "bwm" / "latest.pt", still_corpus, False, EvalCfg(workers=1))
+    envs = env_factory(training_physics(), 0)
+    bwm = str(tmp_path / "bwm" / "latest.pt")
+    rows = evaluate(envs, policy_factory(bwm, 3.0), still_corpus, "standard", EvalCfg(workers=1))
     assert sorted(r["clip"] for r in rows) == ["long", "short"]
     assert all(r["fire_rate"] > 0 for r in rows)  # untrained mixtures: the filter works hard
-    off = evaluate(
-        tmp_path / "bwm" / "latest.pt", still_corpus, False, EvalCfg(workers=1, r_safe=float("inf"))
-    )
+    inf = float("inf")
+    off = evaluate(envs, policy_factory(bwm, inf), still_corpus, "standard", EvalCfg(workers=1))
     assert all(r["fire_rate"] == 0 for r in off)
     mlp = evaluate(
-        tmp_path / "mlp" / "latest.pt", still_corpus, True, EvalCfg(workers=2, batch_envs=1)
+        env_factory(eval_physics(), 0),
+        policy_factory(str(tmp_path / "mlp" / "latest.pt"), 3.0),
+        still_corpus,
+        "fall",
+        EvalCfg(workers=2, batch_envs=1),
     )
     assert len(mlp) == 2 and all("MLP" in r["policy"] for r in mlp)
 
@@ -128,4 +143,10 @@ def test_ray_backend_says_how_to_install_it(still_corpus, tmp_path, monkeypatch)
     from bwm.errors import BwmInputError
 
     with pytest.raises(BwmInputError, match=r"pip install 'bwm\[ray\]'"):
-        evaluate(tmp_path / "x.pt", still_corpus, False, EvalCfg(backend="ray"))
+        evaluate(
+            env_factory(training_physics(), 0),
+            policy_factory("hold", 3.0),
+            still_corpus,
+            "standard",
+            EvalCfg(backend="ray"),
+        )

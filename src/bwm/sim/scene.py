@@ -107,6 +107,7 @@ def _torque_actuators(spec: mujoco.MjSpec, robot: Robot) -> None:
     for i, name in enumerate(robot.joint_names):
         act = spec.actuator(name)
         act.set_to_motor()
+        act.biasprm = np.zeros(len(act.biasprm))  # unused (no bias), but no stale PD gains
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.ctrlrange = np.array([-1.0, 1.0]) * robot.effort_limit_nm[i]
 
