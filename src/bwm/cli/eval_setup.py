@@ -7,7 +7,6 @@ process builds its own environment and policy.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, replace
 from functools import partial
 from pathlib import Path
@@ -15,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from bwm.errors import BwmInputError
-from bwm.eval.policy import HOLD, EvalPolicy, HoldPolicy, PeerActor
+from bwm.eval.policy import HOLD, HoldPolicy, PeerActor, load_eval_policy
 from bwm.motion.corpus import Corpus
 from bwm.sim.scene import PHYSICS_PROFILES, SceneCfg, training_physics
 
@@ -71,34 +70,13 @@ def is_peer(spec: str) -> bool:
     return peers is not None and peers.is_peer_name(spec)
 
 
-def load_checkpoint_policy(path: str | Path, num_envs: int, r_safe: float) -> EvalPolicy:
-    """The deterministic policy in a `bwm train` checkpoint, for `num_envs` environments."""
-    from bwm.checkpoint import load_checkpoint
-    from bwm.controller import Controller
-    from bwm.filter import FilterCfg
-    from bwm.train.factory import build_policy
-
-    ck = load_checkpoint(path)
-    cfg = ck["train_cfg"]
-    critic_dim = ck["policy"]["critic.net.0.weight"].shape[1]
-    module = build_policy(replace(cfg, device="cpu"), critic_dim)
-    module.load_state_dict(ck["policy"])
-    module.eval()
-    stem = Path(path).stem if Path(path).stem != "latest" else Path(path).parent.name
-    if cfg.policy == "mlp":
-        return EvalPolicy(f"{stem} (MLP)", "mlp", module, None)
-    label = "off" if math.isinf(r_safe) else f"{r_safe:g}"
-    ctrl = Controller(module.model, FilterCfg(r_safe=r_safe), num_envs)
-    return EvalPolicy(f"{stem} (BWM, R_safe {label})", "bwm", module, ctrl)
-
-
 def make_policy(spec: str, r_safe: float, num_envs: int):
     """`hold`, a peer by name, or a checkpoint by path (the `ActorFactory` of a worker)."""
     if spec == HOLD:
         return HoldPolicy()
     if is_peer(spec):
         return PeerActor(_peers().get_peer(spec, num_envs))
-    return load_checkpoint_policy(spec, num_envs, r_safe)
+    return load_eval_policy(spec, num_envs, r_safe)
 
 
 def policy_factory(spec: str, r_safe: float):

@@ -6,19 +6,23 @@ firing flag and M^2 (zeros for policies without a filter). The BWM runs through 
 `Controller` with its filter at R_safe (paper 4.1: the filter is part of the controller,
 R_safe = 3 unless told otherwise; `inf` switches it off); the MLP baseline acts with its mean;
 `hold` holds the default pose (the do-nothing row every table should have); a peer tracker is
-adapted by `bwm.eval.peers`. Building a network from a checkpoint is the caller's job
-(`bwm.cli.eval`), so evaluation needs no part of the training stack.
+adapted by `bwm.eval.peers`. Checkpoints are read by `bwm.checkpoint.load_network`, which
+needs no part of the training stack.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import torch
 from torch import Tensor
 
+from bwm.checkpoint import load_network
 from bwm.controller import Controller
+from bwm.filter import R_SAFE, FilterCfg
 
 HOLD = "hold"
 """Name of the built-in do-nothing policy."""
@@ -89,7 +93,7 @@ class EvalPolicy:
     kind: str
     """"bwm" or "mlp"."""
     module: torch.nn.Module
-    """The trained actor-critic (`action_mean` for the MLP, `.model` for the BWM)."""
+    """The trained network (`bwm.checkpoint.load_network`)."""
     controller: Controller | None
     """The deployed step (BWM only)."""
 
@@ -108,3 +112,14 @@ class EvalPolicy:
         self.controller.reset(obs.episode_start)
         res = self.controller.step(obs.window, obs.state, a_prev=obs.prev_action)
         return res.action, res.fired, res.m2
+
+
+def load_eval_policy(path: str | Path, num_envs: int, r_safe: float = R_SAFE) -> EvalPolicy:
+    """The policy in checkpoint `path` for `num_envs` environments."""
+    cfg, module = load_network(path)
+    stem = Path(path).stem if Path(path).stem != "latest" else Path(path).parent.name
+    if cfg.policy == "mlp":
+        return EvalPolicy(f"{stem} (MLP)", "mlp", module, None)
+    label = "off" if math.isinf(r_safe) else f"{r_safe:g}"
+    ctrl = Controller(module, FilterCfg(r_safe=r_safe), num_envs)
+    return EvalPolicy(f"{stem} (BWM, R_safe {label})", "bwm", module, ctrl)
