@@ -38,7 +38,7 @@ def _track(g1, g1_model, m: Motion) -> dict[str, torch.Tensor]:
     ids = [kin.body_names.index(b) for b in g1.tracked_bodies]
     root = list(g1.tracked_bodies).index(g1.root_body)
     quat = kin.body_quat_w[:, ids[root]]
-    f32 = lambda x: torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32)  # noqa: E731
+    f32 = lambda x: torch.tensor(np.array(x), dtype=torch.float32)  # noqa: E731
     return {
         "body_pos_w": f32(kin.body_pos_w[:, ids]),
         "root_mat_w": f32(rotation(quat).as_matrix()),

@@ -14,7 +14,6 @@ import pytest
 import torch
 from tests.eval.peer_nets import loco_stand_in, wbt_stand_in
 
-from bwm.env.tmath import quat_mul, quat_to_mat, yaw_quat
 from bwm.errors import BwmInputError
 from bwm.eval.peers import get_peer, is_peer_name, to_bwm_action
 from bwm.eval.peers.base import HoldPeer, from_bwm_action
@@ -29,6 +28,7 @@ from bwm.eval.peers.holosoma_wbt import (
     motion_ref_ori_b,
     quat_yaw,
 )
+from bwm.tmath import quat_mul, quat_to_mat, yaw_quat
 
 J, L = 29, 14
 SLICES = {  # the released tracker's layout, written out by hand

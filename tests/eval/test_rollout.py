@@ -18,7 +18,8 @@ from tests.small_model import SMALL
 
 from bwm.cli.eval_setup import env_factory, eval_env_cfg, make_env, policy_factory
 from bwm.eval.config import EvalCfg
-from bwm.eval.policy import HoldPolicy
+from bwm.eval.peers import HoldPeer
+from bwm.eval.policy import PeerActor
 from bwm.eval.rollout import end_effector_ids, evaluate, push_schedule, rollout_batch, score
 from bwm.motion.corpus import ClipEntry, Corpus, save_corpus
 from bwm.motion.io import write_npz
@@ -63,7 +64,7 @@ def still_corpus(g1, g1_model, tmp_path_factory):
 @pytest.mark.parametrize("physics", [training_physics, eval_physics])
 def test_a_fall_fails_the_clip_which_is_still_scored_to_its_end(still_corpus, physics):
     env = make_env(eval_env_cfg(physics()), 0, still_corpus, 2)
-    data = rollout_batch(env, HoldPolicy(), torch.tensor([0, 1]), fallen=False)
+    data = rollout_batch(env, PeerActor(HoldPeer(2)), torch.tensor([0, 1]), fallen=False)
     assert data["valid"].sum(1).tolist() == [39, 149]
     ee = end_effector_ids(env.robot)
     short, long = score(data, "standard", EvalCfg(), ee)
@@ -87,8 +88,10 @@ def test_pushes_knock_the_held_pose_over_sooner(still_corpus):
     assert push_schedule(39, 0.02, cfg, seed=1).equal(pushes)  # seeded
     env = make_env(eval_env_cfg(eval_physics()), 0, still_corpus, 1)
     ee = end_effector_ids(env.robot)
-    calm = score(rollout_batch(env, HoldPolicy(), torch.tensor([0]), False), "standard", cfg, ee)
-    data = rollout_batch(env, HoldPolicy(), torch.tensor([0]), False, pushes[None])
+    calm = score(
+        rollout_batch(env, PeerActor(HoldPeer(1)), torch.tensor([0]), False), "standard", cfg, ee
+    )
+    data = rollout_batch(env, PeerActor(HoldPeer(1)), torch.tensor([0]), False, pushes[None])
     pushed = score(data, "standard", cfg, ee)
     assert pushed[0]["mpkpe_w_mm"] > calm[0]["mpkpe_w_mm"] + 10.0
 

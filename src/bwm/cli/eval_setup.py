@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from bwm.errors import BwmInputError
-from bwm.eval.policy import HOLD, HoldPolicy, PeerActor, load_eval_policy
+from bwm.eval.peers import get_peer, is_peer_name
+from bwm.eval.policy import HOLD, PeerActor, load_eval_policy
 from bwm.motion.corpus import Corpus
 from bwm.sim.scene import PHYSICS_PROFILES, SceneCfg, training_physics
 
@@ -56,32 +57,21 @@ def env_factory(scene: SceneCfg, seed: int):
     return partial(make_env, eval_env_cfg(scene), seed)
 
 
-def _peers():
-    try:
-        from bwm.eval import peers
-    except ImportError:
-        return None
-    return peers
-
-
 def is_peer(spec: str) -> bool:
-    """Whether `spec` names a peer tracker."""
-    peers = _peers()
-    return peers is not None and peers.is_peer_name(spec)
+    """Whether `spec` names a built-in or peer policy (`hold`, `holosoma-wbt`, ...)."""
+    return is_peer_name(spec)
 
 
 def make_policy(spec: str, r_safe: float, num_envs: int):
     """`hold`, a peer by name, or a checkpoint by path (the `ActorFactory` of a worker)."""
-    if spec == HOLD:
-        return HoldPolicy()
     if is_peer(spec):
-        return PeerActor(_peers().get_peer(spec, num_envs))
+        return PeerActor(get_peer(spec, num_envs))
     return load_eval_policy(spec, num_envs, r_safe)
 
 
 def policy_factory(spec: str, r_safe: float):
     """A picklable num_envs -> policy; checks up front that the policy exists."""
-    if spec != HOLD and not is_peer(spec) and not Path(spec).is_file():
+    if not is_peer(spec) and not Path(spec).is_file():
         raise BwmInputError(
             spec,
             "neither `hold`, a peer tracker nor a checkpoint file",

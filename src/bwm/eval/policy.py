@@ -5,9 +5,9 @@ action in bwm's action space (PD target = default + action_scale * action) with 
 firing flag and M^2 (zeros for policies without a filter). The BWM runs through the deployed
 `Controller` with its filter at R_safe (paper 4.1: the filter is part of the controller,
 R_safe = 3 unless told otherwise; `inf` switches it off); the MLP baseline acts with its mean;
-`hold` holds the default pose (the do-nothing row every table should have); a peer tracker is
-adapted by `bwm.eval.peers`. Checkpoints are read by `bwm.checkpoint.load_network`, which
-needs no part of the training stack.
+`hold` (PD on the default pose, the do-nothing row every table should have) and external
+trackers come from `bwm.eval.peers` and act through `PeerActor`. Checkpoints are read by
+`bwm.checkpoint.load_network`, which needs no part of the training stack.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from bwm.controller import Controller
 from bwm.filter import R_SAFE, FilterCfg
 
 HOLD = "hold"
-"""Name of the built-in do-nothing policy."""
+"""Name of the built-in do-nothing policy (a peer of `bwm.eval.peers`)."""
 
 
 class EvalActor(Protocol):
@@ -43,22 +43,6 @@ class EvalActor(Protocol):
 
 def _no_filter(n: int) -> tuple[Tensor, Tensor]:
     return torch.zeros(n, dtype=torch.bool), torch.zeros(n)
-
-
-@dataclass
-class HoldPolicy:
-    """PD targets at the default pose: action 0 whatever the reference does."""
-
-    name: str = HOLD
-    num_joints: int = 29
-
-    def reset(self, mask: Tensor) -> None:
-        """Nothing to reset."""
-
-    def act(self, obs, robot=None, ref=None) -> tuple[Tensor, Tensor, Tensor]:
-        """Zero action."""
-        n = obs.state.shape[0]
-        return (torch.zeros(n, self.num_joints), *_no_filter(n))
 
 
 @dataclass

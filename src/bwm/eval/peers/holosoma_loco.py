@@ -20,7 +20,6 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from bwm.env.tmath import mat_apply_inv, mat_down, quat_apply_inv, yaw_quat
 from bwm.eval.peers.base import (
     ObservationLike,
     TrackStateLike,
@@ -32,6 +31,7 @@ from bwm.eval.peers.files import LOCO_PPO, peer_path
 from bwm.eval.peers.holosoma_wbt import concat_alphabetical, quat_yaw
 from bwm.eval.peers.runtime import BatchedOnnx
 from bwm.robots import Robot
+from bwm.tmath import mat_apply_inv, mat_down, quat_apply_inv, yaw_quat
 
 LOCO_TERM_DIMS = {
     "actions": 29,

@@ -31,7 +31,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from bwm.env.tmath import mat_apply_inv, quat_conj, quat_mul, quat_to_mat, yaw_quat
 from bwm.eval.peers.base import (
     ObservationLike,
     TrackStateLike,
@@ -45,6 +44,7 @@ from bwm.motion.motion import Motion
 from bwm.motion.quat import from_xyzw, rotation
 from bwm.robots import Robot
 from bwm.robots.model import RobotModel
+from bwm.tmath import mat_apply_inv, quat_conj, quat_mul, quat_to_mat, yaw_quat
 
 WBT_TERM_DIMS = {
     "motion_command": 58,
