@@ -139,6 +139,9 @@ def rollout_batch(
         obs, _, _, _ = env.step(action)
         robot, ref = env.robot_state(), env.reference_state()
         rows.append(_record(robot, ref, fired, m2, n))
+    if pushes is not None:  # the wrench persists in the simulator: leave none behind
+        zero = torch.zeros(env.num_envs, 1, 3)
+        env.sim.set_external_wrench(torch.arange(env.num_envs), pelvis, zero, zero)
     data = {k: torch.stack([r[k] for r in rows], 1) for k in rows[0]}
     data["valid"] = torch.arange(len(rows))[None] < (lengths - 1)[:, None]
     return data
