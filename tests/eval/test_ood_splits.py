@@ -98,9 +98,8 @@ def test_splits_partition_the_corpus(samples, tmp_path):
     train = {c.name for c in load_corpus(tmp_path / "train" / "manifest.json").clips}
     assert names["standard"] and not names["standard"] & train  # held out from training
     assert names["fall"] == names["standard"]
-    # The samples have one terrain clip: it stays in training and is reported as such.
+    # The samples' one terrain clip has mesh terrain (not box slots): it stays in training.
     assert not names["terrain"] and "motion_crawl_slope" in train
-    assert read_meta(tmp_path)["terrain_not_held_out"] == ["platform"]
     kinds = {c.source.split()[0] for c in splits["ood"].clips}
     assert len(splits["ood"].clips) == 2 * len(splits["standard"].clips)
     assert kinds <= {f"ood:{k}" for k in OOD_KINDS}
@@ -127,6 +126,14 @@ def test_train_standard_terrain_are_pairwise_disjoint(samples, tmp_path):
     # One of the two seat and stair clips each, one of the three platform clips, is held out.
     assert sorted(by_label[n] for n in ter) == ["platform", "seat", "stairs"]
     assert read_meta(tmp_path / "splits")["terrain_not_held_out"] == []
+    # A label with a single clip stays in training and is reported as not held out.
+    single = replace(
+        corpus, clips=samples.absolute().clips + tuple(_procedural(tmp_path / "one", 1))
+    )
+    splits = build_splits(single, tmp_path / "one" / "splits", SplitCfg(seed=3))
+    assert not splits["terrain"].clips
+    meta = read_meta(tmp_path / "one" / "splits")
+    assert meta["terrain_not_held_out"] == ["platform", "seat", "stairs"]
 
 
 def test_fall_bank_shares_no_pose_with_training(g1):

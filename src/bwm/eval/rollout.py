@@ -14,9 +14,11 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import warnings
 import zlib
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from typing import Any, Protocol
 
 import torch
@@ -244,6 +246,12 @@ def evaluate(
 
     With `perturb` each clip is played `cfg.push_seeds` times under random pelvis pushes.
     """
+    playable = tuple(c for c in corpus.clips if not c.terrain or c.terrain.endswith(".json"))
+    if len(playable) < len(corpus.clips):
+        left = sorted({c.name for c in corpus.clips} - {c.name for c in playable})
+        warnings.warn(f"clips with non-box terrain cannot be evaluated: {left}", stacklevel=2)
+    # The environment is built on exactly these clips, so its clip ids are their positions.
+    corpus = replace(corpus, clips=playable)
     by_length = sorted(corpus.clips, key=lambda c: -c.num_frames)
     seeds = range(cfg.push_seeds) if perturb else (None,)
     items = [(c.name, s) for c in by_length for s in seeds]

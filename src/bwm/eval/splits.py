@@ -108,7 +108,12 @@ def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict
     flat = [c for c in clips if c.label in (None, "flat")]
     gen = np.random.default_rng(cfg.seed)
     standard = _hold_out(flat, cfg.standard_fraction, gen) if flat else []
-    all_terrain = [c for c in clips if c.label not in (None, "flat") and c.terrain is not None]
+    # Terrain is evaluated on box slots: a clip whose terrain is a mesh stays in training.
+    all_terrain = [
+        c
+        for c in clips
+        if c.label not in (None, "flat") and c.terrain is not None and c.terrain.endswith(".json")
+    ]
     terrain, not_held = _hold_out_terrain(all_terrain, cfg)
     held = {c.name for c in standard} | {c.name for c in terrain}
     (out / "ood").mkdir(parents=True, exist_ok=True)
