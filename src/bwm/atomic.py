@@ -17,7 +17,7 @@ FILE_MODE = 0o644
 """Permissions of written files (corpora, terrain, checkpoints, pictures are for sharing)."""
 
 
-def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
+def atomic_write(path: str | Path, write: Callable[[Path], object]) -> Path:
     """Call `write(tmp_path)`, then rename the result to `path`; return `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import subprocess
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 import bwm
 from bwm.atomic import atomic_write
 from bwm.errors import BwmInputError
+
+if TYPE_CHECKING:
+    from bwm.model import BehaviorWorldModel
+    from bwm.model.mlp import MLPTracker
 
 
 def code_version() -> str:
@@ -60,7 +65,7 @@ def load_checkpoint(
 
 def load_network(
     path: str | Path, device: str | torch.device = "cpu"
-) -> tuple[object, torch.nn.Module]:
+) -> tuple[Any, BehaviorWorldModel | MLPTracker]:
     """The trained network of a `bwm train` checkpoint, ready to act: (train_cfg, module).
 
     The BWM comes back as its `BehaviorWorldModel` (the critic is dropped), the MLP baseline as
@@ -75,7 +80,9 @@ def load_network(
     m = cfg.model
     if cfg.policy == "mlp":
         critic_dim = weights["critic.net.0.weight"].shape[1]
-        module = MLPTracker(FRAME_DIM, m.state_dim, m.action_dim, critic_dim, cfg.mlp_hidden, m)
+        module: BehaviorWorldModel | MLPTracker = MLPTracker(
+            FRAME_DIM, m.state_dim, m.action_dim, critic_dim, cfg.mlp_hidden, m
+        )
         module.load_state_dict(weights)
     else:
         module = BehaviorWorldModel(m)

@@ -173,15 +173,15 @@ class Controller:
         self.r_safe = filter_cfg.r_safe
         cfg = model.cfg
         k, d = cfg.num_mixtures, cfg.latent_dim
-        opts = {"device": self.device, "dtype": self.dtype}
+        dev, dt = self.device, self.dtype
         self._cache = model.empty_cache(num_envs)
         self._prev = Mixture(
-            torch.full((num_envs, k), 1.0 / k, **opts),
-            torch.zeros(num_envs, k, d, **opts),
-            torch.zeros(num_envs, k, d, **opts),
+            torch.full((num_envs, k), 1.0 / k, device=dev, dtype=dt),
+            torch.zeros(num_envs, k, d, device=dev, dtype=dt),
+            torch.zeros(num_envs, k, d, device=dev, dtype=dt),
         )
         self._has_prev = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
-        self._last_action = torch.zeros(num_envs, cfg.action_dim, **opts)
+        self._last_action = torch.zeros(num_envs, cfg.action_dim, device=dev, dtype=dt)
 
     @property
     def r_safe(self) -> float | Tensor:

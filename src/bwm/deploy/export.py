@@ -121,18 +121,18 @@ def example_inputs(model: BehaviorWorldModel, batch: int = 1) -> tuple[Tensor, .
     cfg = model.cfg
     cache = model.empty_cache(batch)
     k, d = cfg.num_mixtures, cfg.latent_dim
-    f = {"dtype": torch.float32}
+    f32 = torch.float32
     return (
-        torch.zeros(batch, cfg.window_dim, **f),
-        torch.zeros(batch, cfg.state_dim, **f),
-        torch.zeros(batch, cfg.action_dim, **f),
+        torch.zeros(batch, cfg.window_dim, dtype=f32),
+        torch.zeros(batch, cfg.state_dim, dtype=f32),
+        torch.zeros(batch, cfg.action_dim, dtype=f32),
         *cache.to_tuple(),
-        torch.full((batch, k), 1.0 / k, **f),
-        torch.zeros(batch, k, d, **f),
-        torch.zeros(batch, k, d, **f),
+        torch.full((batch, k), 1.0 / k, dtype=f32),
+        torch.zeros(batch, k, d, dtype=f32),
+        torch.zeros(batch, k, d, dtype=f32),
         torch.zeros(batch, dtype=torch.bool),
         torch.ones(batch, dtype=torch.bool),
-        torch.full((batch,), 3.0, **f),
+        torch.full((batch,), 3.0, dtype=f32),
     )
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import torch
+
+from bwm.model import BehaviorWorldModel
 
 STAGES = (
     "read_command",
@@ -27,7 +28,7 @@ class StageClock:
     marks the end of the filter (control_step calls it right after retracting z).
     """
 
-    def __init__(self, model: torch.nn.Module) -> None:
+    def __init__(self, model: BehaviorWorldModel) -> None:
         """Attach the hooks to `model.encoder` and `model.core.input`."""
         self.encoder_done = 0.0
         self.filter_done = 0.0

@@ -17,6 +17,8 @@ from torch import Tensor
 from bwm.checkpoint import load_network
 from bwm.controller import Controller
 from bwm.filter import R_SAFE, FilterCfg
+from bwm.model import BehaviorWorldModel
+from bwm.model.mlp import MLPTracker
 
 
 @dataclass
@@ -27,7 +29,7 @@ class EvalPolicy:
     """Label in reports (file stem, plus the radius for the BWM)."""
     kind: str
     """"bwm" or "mlp"."""
-    module: torch.nn.Module
+    module: BehaviorWorldModel | MLPTracker
     """The trained actor-critic."""
     controller: Controller | None
     """The deployed step (BWM only)."""
@@ -41,6 +43,7 @@ class EvalPolicy:
     def act(self, obs) -> tuple[Tensor, Tensor, Tensor]:
         """(action (B, 29), filter fired (B,), M^2 (B,)) for the observation."""
         if self.controller is None:
+            assert isinstance(self.module, MLPTracker)
             d = {"window": obs.window, "state": obs.state, "prev_action": obs.prev_action}
             mean = self.module.action_mean(d)
             zeros = torch.zeros(mean.shape[0])
@@ -52,9 +55,9 @@ class EvalPolicy:
 
 def load_eval_policy(path: str | Path, num_envs: int, r_safe: float = R_SAFE) -> EvalPolicy:
     """The policy in checkpoint `path` for `num_envs` environments."""
-    cfg, module = load_network(path)
+    _, module = load_network(path)
     stem = Path(path).stem if Path(path).stem != "latest" else Path(path).parent.name
-    if cfg.policy == "mlp":
+    if isinstance(module, MLPTracker):
         return EvalPolicy(f"{stem} (MLP)", "mlp", module, None)
     label = "off" if math.isinf(r_safe) else f"{r_safe:g}"
     ctrl = Controller(module, FilterCfg(r_safe=r_safe), num_envs)

@@ -33,12 +33,14 @@ class MLPTracker(nn.Module):
         super().__init__()
         self.frame_dim = frame_dim
         self.normalizer = RunningNormalizer(frame_dim + state_dim)
-        self.actor = mlp(frame_dim + state_dim + action_dim, hidden, action_dim)
+        self.actor: nn.Sequential = mlp(frame_dim + state_dim + action_dim, hidden, action_dim)
         self.log_std = nn.Parameter(torch.full((action_dim,), model_cfg.init_action_log_std))
         self.critic = Critic(critic_dim, model_cfg)
+        last = self.actor[-1]
+        assert isinstance(last, nn.Linear)
         with torch.no_grad():
-            self.actor[-1].weight.mul_(0.01)
-            self.actor[-1].bias.zero_()
+            last.weight.mul_(0.01)
+            last.bias.zero_()
 
     def action_mean(self, obs: dict[str, Tensor]) -> Tensor:
         """Deterministic action from the current reference frame, state and last action."""

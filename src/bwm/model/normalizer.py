@@ -24,6 +24,10 @@ class RunningNormalizer(nn.Module):
     Starts as the identity (mean 0, var 1, count 0); the first update replaces it.
     """
 
+    mean: Tensor
+    var: Tensor
+    count: Tensor
+
     def __init__(self, dim: int, eps: float = 1e-2) -> None:
         """Statistics for `dim` features; `eps` floors the variance (rsl_rl uses 1e-2)."""
         super().__init__()

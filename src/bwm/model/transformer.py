@@ -280,7 +280,9 @@ class CausalTransformer(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.input = nn.Linear(cfg.input_dim, cfg.d_model)
-        self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.num_layers))
+        blocks = [Block(cfg) for _ in range(cfg.num_layers)]
+        self.blocks = nn.ModuleList(blocks)
+        self._block_list = blocks  # the same modules, typed for the loops below
         self.norm = nn.LayerNorm(cfg.d_model)
 
     def _angles(self, pos: Tensor, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
@@ -305,7 +307,7 @@ class CausalTransformer(nn.Module):
         valid = cache.valid | (torch.arange(cache.window, device=e.device) == slot[:, None])
         cos, sin = self._angles(cache.pos[:, None], x.dtype)
         rings = []
-        for layer, block in enumerate(self.blocks):
+        for layer, block in enumerate(self._block_list):
             q, k, v = block.qkv_rotated(x, cos, sin)
             keys, values = _write_slot(cache.k[:, layer], cache.v[:, layer], envs, slot, k, v)
             rings.append((keys, values))
@@ -339,7 +341,7 @@ class CausalTransformer(nn.Module):
             pos0 = prefix.pos
             mask = torch.cat((prefix_mask(episode_start, prefix, self.cfg.attn_window), mask), -1)
         cos, sin = self._angles(sequence_positions(episode_start, pos0), x.dtype)
-        for layer, block in enumerate(self.blocks):
+        for layer, block in enumerate(self._block_list):
             q, k, v = block.qkv_rotated(x, cos, sin)
             if prefix is not None:
                 k = torch.cat((prefix.k[:, layer], k), dim=1)
