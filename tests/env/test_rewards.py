@@ -66,3 +66,22 @@ def test_combine_gates_only_precise_terms():
     assert weighted["body_pos"][0] == 0 and weighted["body_pos"][1] == 1.0
     assert weighted["anchor_pos"][0] == 1.0 and weighted["action_rate"][0] == -0.1
     torch.testing.assert_close(total[1], torch.stack(list(weighted.values()))[:, 1].sum())
+
+
+def test_a_typo_in_a_gated_term_fails_at_construction():
+    import pytest
+
+    from bwm.env.config import RewardCfg
+
+    with pytest.raises(ValueError, match="body_poss"):
+        RewardCfg(gated_terms=("body_poss",))
+    with pytest.raises(ValueError, match="not tracking terms"):
+        RewardCfg(gated_terms=("action_rate",))
+
+
+def test_sigmas_come_from_the_named_fields():
+    from bwm.env.config import TRACKING_TERMS, RewardCfg
+
+    sig = rw.sigmas(RewardCfg(body_pos_sigma_m=0.7))
+    assert tuple(sig) == TRACKING_TERMS
+    assert sig["body_pos"] == 0.7 and sig["anchor_ori"] == 0.40 and sig["body_ang_vel"] == 3.14

@@ -8,9 +8,24 @@ G1 tracking task) and say so.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from bwm.sim.scene import SceneCfg
+
+# Table 2's reward rows, named once. Each term `x` has a field `x_weight` in `RewardCfg`, and each
+# tracking term a kernel width `x_sigma_<unit>`; construction checks both and the gated names.
+TRACKING_TERMS = (
+    "anchor_pos",
+    "anchor_ori",
+    "body_pos",
+    "body_ori",
+    "body_lin_vel",
+    "body_ang_vel",
+    "local_points",
+    "local_wrist_ori",
+    "local_feet",
+)
+PENALTY_TERMS = ("action_rate", "joint_limit", "undesired_contacts", "anti_shake", "ankle_acc")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,6 +73,29 @@ class RewardCfg:
     """Gate is 0 at or below this robot/reference anchor height ratio (our choice)."""
     gate_height_ratio_high: float = 0.9
     """Gate is 1 at or above this ratio; reaching it ends the recovery (our choice)."""
+
+    def __post_init__(self) -> None:
+        names = {f.name for f in fields(self)}
+        missing = [f"{n}_weight" for n in (*TRACKING_TERMS, *PENALTY_TERMS)]
+        missing = [m for m in missing if m not in names]
+        unknown = [g for g in self.gated_terms if g not in TRACKING_TERMS]
+        if missing or unknown:
+            raise ValueError(
+                f"RewardCfg: missing weight fields {missing}, gated_terms not tracking terms "
+                f"{unknown}; tracking terms are {TRACKING_TERMS}"
+            )
+        reward_sigmas(self)  # every tracking term has exactly one kernel width
+
+
+def reward_sigmas(cfg: RewardCfg) -> dict[str, float]:
+    """Kernel width of every tracking term, read from its `<term>_sigma_<unit>` field."""
+    out = {}
+    for term in TRACKING_TERMS:
+        found = [f.name for f in fields(cfg) if f.name.startswith(f"{term}_sigma_")]
+        if len(found) != 1:
+            raise ValueError(f"RewardCfg needs one kernel width `{term}_sigma_<unit>`, has {found}")
+        out[term] = getattr(cfg, found[0])
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -12,22 +12,9 @@ from __future__ import annotations
 
 import torch
 
-from bwm.env.config import RewardCfg
+from bwm.env.config import PENALTY_TERMS, TRACKING_TERMS, RewardCfg, reward_sigmas
 from bwm.state import BodyIndex, TrackState
 from bwm.tmath import mat_angle, mat_apply_inv, mat_relative
-
-TRACKING_TERMS = (
-    "anchor_pos",
-    "anchor_ori",
-    "body_pos",
-    "body_ori",
-    "body_lin_vel",
-    "body_ang_vel",
-    "local_points",
-    "local_wrist_ori",
-    "local_feet",
-)
-PENALTY_TERMS = ("action_rate", "joint_limit", "undesired_contacts", "anti_shake", "ankle_acc")
 
 
 def in_root_frame(s: TrackState) -> tuple[torch.Tensor, torch.Tensor]:
@@ -85,17 +72,7 @@ def tracking_errors(
 
 def sigmas(cfg: RewardCfg) -> dict[str, float]:
     """Kernel width of every tracking term (paper Table 2)."""
-    return {
-        "anchor_pos": cfg.anchor_pos_sigma_m,
-        "anchor_ori": cfg.anchor_ori_sigma_rad,
-        "body_pos": cfg.body_pos_sigma_m,
-        "body_ori": cfg.body_ori_sigma_rad,
-        "body_lin_vel": cfg.body_lin_vel_sigma_m_s,
-        "body_ang_vel": cfg.body_ang_vel_sigma_rad_s,
-        "local_points": cfg.local_points_sigma_m,
-        "local_wrist_ori": cfg.local_wrist_ori_sigma_rad,
-        "local_feet": cfg.local_feet_sigma_m,
-    }
+    return reward_sigmas(cfg)
 
 
 def weights(cfg: RewardCfg) -> dict[str, float]:
