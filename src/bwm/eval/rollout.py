@@ -174,7 +174,7 @@ def score(
     since = mt.recovery_start(v, hold) if fall else None
     terms = mt.frame_failures(data, cfg, end_effectors, split == "terrain", dt_s, root, since)
     failed = mt.any_failure(terms)
-    if fall:
+    if since is not None:
         ok = mt.recovered(failed, v, hold)
         t = torch.arange(v.shape[1]).expand_as(v)
         judged = v & (t >= since[:, None])

@@ -66,7 +66,7 @@ def _hold_out_terrain(terrain: list[ClipEntry], cfg: SplitCfg) -> tuple[list[Cli
     """Held-out terrain clips per label, and the labels too small to hold out."""
     gen = np.random.default_rng([cfg.seed, 1])  # a stream apart from the Standard draw's
     held, kept = [], []
-    for label in sorted({c.label for c in terrain}):
+    for label in sorted({str(c.label) for c in terrain}):
         clips = [c for c in terrain if c.label == label]
         if len(clips) < 2:
             kept.append(label)
