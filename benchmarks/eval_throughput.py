@@ -1,5 +1,7 @@
 """Clip-seconds evaluated per wall second, on 1 and 2 workers (full-length MuJoCo rollouts).
 
+Both physics profiles are timed: the training one (position actuators at 200 Hz) and the
+evaluation one (explicit PD torques at 1 kHz, elliptic cones, 50 solver iterations).
 Trains nothing: a freshly initialised checkpoint of each policy is enough to time the rollouts
 (an untrained policy falls, but every clip is still played to its end). Usage:
 
@@ -17,7 +19,9 @@ import dataclasses
 import time
 from pathlib import Path
 
-from bwm.eval.rollout import EvalCfg, evaluate
+from bwm.cli.eval_setup import env_factory, physics, policy_factory
+from bwm.eval.config import EvalCfg
+from bwm.eval.rollout import evaluate
 from bwm.model.config import MODEL_PRESETS
 from bwm.motion.corpus import Corpus
 from bwm.motion.samples import fetch_samples
@@ -55,15 +59,18 @@ def main() -> None:
             model=MODEL_PRESETS[args.model](),
         )
         runner = build_runner(cfg, corpus=corpus)
-        ckpt = runner.save(out / "init.pt")
-        for workers in (1, 2):
-            t = time.perf_counter()
-            rows = evaluate(ckpt, corpus, False, EvalCfg(workers=workers, batch_envs=4))
-            wall = time.perf_counter() - t
-            print(
-                f"{policy:4} {workers} worker(s): {len(rows)} clips in {wall:6.1f} s -> "
-                f"{seconds / wall:5.2f} clip-seconds per wall second"
-            )
+        make_policy = policy_factory(str(runner.save(out / "init.pt")), 3.0)
+        for profile in ("training", "eval"):
+            make_env = env_factory(physics(profile), 0)
+            for workers in (1, 2):
+                t = time.perf_counter()
+                cfg = EvalCfg(workers=workers, batch_envs=4)
+                rows = evaluate(make_env, make_policy, corpus, "standard", cfg)
+                wall = time.perf_counter() - t
+                print(
+                    f"{policy:4} {profile:8} {workers} worker(s): {len(rows)} clips in "
+                    f"{wall:6.1f} s -> {seconds / wall:5.2f} clip-seconds per wall second"
+                )
 
 
 if __name__ == "__main__":
