@@ -284,6 +284,35 @@ def test_tracker_scale_is_bwms_and_actions_map_by_name(g1, wbt_path, shuffled):
     torch.testing.assert_close(a, want)
 
 
+def test_one_scale_for_every_joint_when_told(g1, wbt_path):
+    peer = HolosomaWbt(g1, 1, wbt_path, action_scale=1.0)
+    torch.testing.assert_close(peer.peer_scale, torch.ones(J))
+    a = peer.act(observation(1), track_state(g1, 1, 0), track_state(g1, 1, 1))
+    raw = HolosomaWbt(g1, 1, wbt_path).act(
+        observation(1), track_state(g1, 1, 0), track_state(g1, 1, 1)
+    )
+    bwm_scale = torch.tensor(g1.action_scale, dtype=torch.float32)
+    torch.testing.assert_close(a * bwm_scale, raw)  # raw = clip(a_peer) when s == bwm_scale
+
+
+def test_released_networks_match_bwms_g1(g1):
+    """The released files' joint names and gains are bwm's G1 (skipped without the cache)."""
+    from bwm.eval.peers.files import PEER_FILES
+    from bwm.eval.peers.runtime import BatchedOnnx
+
+    try:
+        paths = [peer_path(f) for f in PEER_FILES]
+    except BwmInputError as exc:
+        pytest.skip(f"peer networks unavailable ({exc})")
+    for path in paths:
+        meta = BatchedOnnx(path).metadata
+        perm = [meta["dof_names"].index(n) for n in g1.joint_names]
+        np.testing.assert_allclose(np.array(meta["kp"])[perm], g1.stiffness_nm_per_rad, rtol=1e-8)
+        np.testing.assert_allclose(np.array(meta["kd"])[perm], g1.damping_nms_per_rad, rtol=1e-8)
+    peer = HolosomaWbt(g1, 1)
+    torch.testing.assert_close(peer.peer_scale, torch.tensor(g1.action_scale, dtype=torch.float32))
+
+
 def test_hold_makes_the_target_the_default_pose(g1):
     peer = get_peer("hold", 3)
     a = peer.act(observation(3, torch.randn(3, J)), track_state(g1, 3), track_state(g1, 3, 1))
@@ -404,7 +433,8 @@ def test_walker_layout_and_scale(g1, loco_path, shuffled):
 
 # Registry and files ------------------------------------------------------------------------
 def test_registry_names(tmp_path):
-    assert is_peer_name("hold") and is_peer_name("holosoma-wbt")
+    for name in ("hold", "holosoma-wbt", "holosoma-wbt-fastsac", "holosoma-loco"):
+        assert is_peer_name(name)
     assert not is_peer_name(str(tmp_path / "run.pt"))
     with pytest.raises(BwmInputError, match="neither a peer name nor a checkpoint"):
         get_peer(tmp_path / "run.pt", 2)

@@ -1,7 +1,8 @@
 """Built-in, external and bwm policies behind one interface (`PeerPolicy`), named by string.
 
-`get_peer("hold" | "holosoma-wbt" | "holosoma-loco" | CHECKPOINT, num_envs)` returns a policy
-with `reset(mask)` and `act(obs, robot, ref) -> (B, 29)` actions in bwm's action space, for
+`get_peer(name, num_envs)` with a name of `PEERS` ("hold", "holosoma-wbt",
+"holosoma-wbt-fastsac", "holosoma-loco") or a checkpoint path returns a policy with
+`reset(mask)` and `act(obs, robot, ref) -> (B, 29)` actions in bwm's action space, for
 evaluation rollouts and as a DAgger teacher. `bwm data peers` fetches the external networks.
 """
 
@@ -28,6 +29,15 @@ def _wbt(robot: Robot, num_envs: int) -> PeerPolicy:
     return HolosomaWbt(robot, num_envs)
 
 
+def _wbt_fastsac(robot: Robot, num_envs: int) -> PeerPolicy:
+    from bwm.eval.peers.files import WBT_FASTSAC, peer_path
+    from bwm.eval.peers.holosoma_wbt import HolosomaWbt
+
+    # Trained with action scale 1.0 (its tanh bounds say so); the file does not record it.
+    path = peer_path(WBT_FASTSAC)
+    return HolosomaWbt(robot, num_envs, path, "holosoma-wbt-fastsac", action_scale=1.0)
+
+
 def _loco(robot: Robot, num_envs: int) -> PeerPolicy:
     from bwm.eval.peers.holosoma_loco import HolosomaLoco
 
@@ -37,6 +47,7 @@ def _loco(robot: Robot, num_envs: int) -> PeerPolicy:
 PEERS: dict[str, Callable[[Robot, int], PeerPolicy]] = {
     "hold": lambda robot, n: HoldPeer(n),
     "holosoma-wbt": _wbt,
+    "holosoma-wbt-fastsac": _wbt_fastsac,
     "holosoma-loco": _loco,
 }
 """Peer name -> factory(robot, num_envs). Anything else `get_peer` is given is a checkpoint."""

@@ -130,8 +130,12 @@ class HolosomaWbt:
         path: Path | None = None,
         name: str = "holosoma-wbt",
         dynamic_batch: bool = True,
+        action_scale: float | None = None,
     ) -> None:
         """Open the network (default: the cached `ppo_g1_29dof_dancing.onnx`).
+
+        `action_scale` overrides the per-joint 0.25 effort / kp with one scale for every joint
+        (the FastSAC tracker was trained with 1.0, which its file does not record).
 
         Raises:
             BwmInputError: When the network is not in the cache (`bwm data peers`).
@@ -145,7 +149,11 @@ class HolosomaWbt:
         self.theirs_from_ours = torch.argsort(self.ours_from_theirs)
         kp = torch.as_tensor(meta["kp"], dtype=torch.float32)[self.ours_from_theirs]
         effort = torch.tensor(robot.effort_limit_nm, dtype=torch.float32)
-        self.peer_scale = EFFORT_FRACTION * effort / kp
+        self.peer_scale = (
+            EFFORT_FRACTION * effort / kp
+            if action_scale is None
+            else torch.full_like(kp, action_scale)
+        )
         self.bwm_scale = torch.tensor(robot.action_scale, dtype=torch.float32)
         self.default = torch.tensor(robot.default_joint_pos_rad, dtype=torch.float32)
         self.torso, self.root = torso_index(robot), robot.tracked_bodies.index(robot.root_body)
