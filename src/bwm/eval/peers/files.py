@@ -93,6 +93,8 @@ def fetch_peers(root: Path | None = None, wheel: Path | None = None) -> list[Pat
 
 def _extract(wheel: Path, files: list[PeerFile], out: Path) -> None:
     fix = f"check that the wheel is {HOLOSOMA_WHEEL}"
+    if not zipfile.is_zipfile(wheel):
+        raise BwmInputError(wheel, "is not a wheel (zip) file", fix)
     with zipfile.ZipFile(wheel) as zf:
         names = set(zf.namelist())
         for f in files:
