@@ -28,17 +28,37 @@ import torch
 from bwm.state import TrackState
 from bwm.tmath import mat_apply_inv, mat_down, mat_relative, mat_rot6d
 
-FRAME_DIM = 44
-"""Values per reference frame: 29 + 6 + 3 + 3 + 3."""
-STATE_DIM = 67
-"""Proprioception s_t."""
-BLOCK_IV = slice(29 + 6 + 3, 29 + 6 + 3 + 3)
-"""Where block (iv) sits inside one frame."""
+G1_NUM_JOINTS = 29
+"""Joints of the G1, the embodiment the module-level sizes below describe."""
 
 
-def policy_input_dim(num_joints: int = 29, latent_dim: int = 64) -> int:
+def frame_dim(num_joints: int) -> int:
+    """Values per reference frame: joints (i) + 6-D rotation (ii) + three 3-vectors (iii-v)."""
+    return num_joints + 6 + 3 + 3 + 3
+
+
+def block_iv(num_joints: int) -> slice:
+    """Where block (iv), the masked root translation, sits inside one frame."""
+    start = num_joints + 6 + 3
+    return slice(start, start + 3)
+
+
+def state_dim(num_joints: int) -> int:
+    """Proprioception s_t: gravity, gyro, accelerometer (3 each), joint positions, velocities."""
+    return 3 + 3 + 3 + 2 * num_joints
+
+
+FRAME_DIM = frame_dim(G1_NUM_JOINTS)
+"""Values per reference frame for the G1: 29 + 6 + 3 + 3 + 3 = 44 (paper 3.2)."""
+STATE_DIM = state_dim(G1_NUM_JOINTS)
+"""Proprioception s_t for the G1: 67 (paper 3.1)."""
+BLOCK_IV = block_iv(G1_NUM_JOINTS)
+"""Where block (iv) sits inside one G1 frame."""
+
+
+def policy_input_dim(num_joints: int = G1_NUM_JOINTS, latent_dim: int = 64) -> int:
     """Size of e_t = [s_t, a_{t-1}, z_t] (paper 3.2: 160)."""
-    return STATE_DIM + num_joints + latent_dim
+    return state_dim(num_joints) + num_joints + latent_dim
 
 
 def reference_window(
@@ -105,18 +125,30 @@ def reference_window_from_static(
     return frames.reshape(frames.shape[0], -1)
 
 
-def mask_block_iv(window: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
-    """Zero block (iv) of every frame where `visible` (N,) is False; window (N, W * 44)."""
-    frames = window.reshape(window.shape[0], -1, FRAME_DIM).clone()
-    frames[:, :, BLOCK_IV] *= visible[:, None, None].to(window.dtype)
+def mask_block_iv(
+    window: torch.Tensor, visible: torch.Tensor, num_joints: int = G1_NUM_JOINTS
+) -> torch.Tensor:
+    """Zero block (iv) of every frame where `visible` (N,) is False; window (N, W * frame_dim).
+
+    The frame layout follows from the robot's joint count, so another embodiment is masked
+    at its own block (iv); a window that is not a whole number of frames is refused.
+    """
+    f = frame_dim(num_joints)
+    if window.shape[-1] % f:
+        raise ValueError(f"window of {window.shape[-1]} values is not frames of {f} values")
+    frames = window.reshape(window.shape[0], -1, f).clone()
+    frames[:, :, block_iv(num_joints)] *= visible[:, None, None].to(window.dtype)
     return frames.reshape(window.shape)
 
 
 def noisy_masked_window(
-    window: torch.Tensor, noise: torch.Tensor, visible: torch.Tensor
+    window: torch.Tensor,
+    noise: torch.Tensor,
+    visible: torch.Tensor,
+    num_joints: int = G1_NUM_JOINTS,
 ) -> torch.Tensor:
-    """Window plus additive noise (N, 440), then block (iv) zeroed where hidden."""
-    return mask_block_iv(window + noise, visible)
+    """Window plus additive noise (N, W * frame_dim), then block (iv) zeroed where hidden."""
+    return mask_block_iv(window + noise, visible, num_joints)
 
 
 def imu_gyro(

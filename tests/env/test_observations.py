@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from bwm.observations import (
@@ -115,3 +116,17 @@ def test_window_from_static_blocks_matches_direct(rng):
     static = window_static_blocks(joints, pos, mat, prev, prev_mat)
     fast = reference_window_from_static(static, pos, mat, robot_pos, robot_mat)
     torch.testing.assert_close(fast, direct)
+
+
+def test_frame_layout_follows_the_joint_count():
+    from bwm.observations import block_iv, frame_dim, policy_input_dim, state_dim
+
+    assert (frame_dim(29), state_dim(29), policy_input_dim()) == (44, 67, 160)
+    assert frame_dim(23) == 38 and block_iv(23) == slice(32, 35) and state_dim(23) == 55
+    # A 23-joint robot is masked at its own block (iv), not the G1's.
+    window = torch.ones(2, 3 * 38)
+    out = mask_block_iv(window, torch.tensor([False, True]), num_joints=23).reshape(2, 3, 38)
+    assert torch.all(out[0, :, 32:35] == 0) and torch.all(out[0, :, :32] == 1)
+    assert torch.all(out[1] == 1)
+    with pytest.raises(ValueError, match="not frames of 44"):
+        mask_block_iv(torch.ones(2, 100), torch.tensor([True, True]))

@@ -98,6 +98,7 @@ class WindowBuilder:
         self._pos = np.zeros((n, 3))
         self._quat = np.zeros((n, 4))
         self._joints = np.zeros((n, num_joints))
+        self._num_joints = num_joints
         self._hidden = torch.zeros(1, dtype=torch.bool)
 
     def build(
@@ -133,7 +134,7 @@ class WindowBuilder:
             robot_root_pos_w,
             robot_root_mat_w,
         )
-        return mask_block_iv(clean, self._hidden)
+        return mask_block_iv(clean, self._hidden, self._num_joints)
 
     def frame(self, buffer: FrameBuffer, index: int) -> Frame:
         """One (possibly extrapolated) frame as a copy, for the viewer's ghost."""

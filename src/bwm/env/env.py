@@ -390,7 +390,9 @@ class TrackingEnv:
             if train
             else 0.0
         )
-        window = noisy_masked_window(clean, noise, self.events.visible & train)
+        window = noisy_masked_window(
+            clean, noise, self.events.visible & train, self.robot.num_joints
+        )
         torso_acc = self.sim.sensordata[:, self.scene_info.sensor_slices["torso_acc"]]
         state = proprioception(
             robot.root_mat_w,
