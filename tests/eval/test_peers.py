@@ -530,3 +530,28 @@ def test_fetch_extracts_only_the_networks_from_a_local_wheel(tmp_path):
     source = json.loads((out / "SOURCE.json").read_text())
     assert source["wheel"] == "holosoma-inference==0.1.3" and "Apache-2.0" in source["licence"]
     assert peer_path(WBT_PPO, tmp_path / "cache") == out / WBT_PPO.name
+
+
+def test_in_the_batched_environment_across_auto_resets(g1, wbt_path, shuffled):
+    """As a DAgger teacher: every env's clock restarts with its episode, at its start frame."""
+    from tests.conftest import standing_motion
+
+    from bwm.env.config import eval_cfg
+    from bwm.env.env import TrackingEnv
+
+    cfg = dataclasses.replace(eval_cfg(), auto_reset=True)
+    cfg = dataclasses.replace(cfg, sampling=dataclasses.replace(cfg.sampling, random_start=True))
+    env = TrackingEnv(cfg, [standing_motion(g1, num_frames=80)], 3, seed=1)
+    peer = HolosomaWbt(g1, 3, wbt_path)
+    obs, starts = env.reset(), 0
+    for _ in range(120):
+        robot, ref = env.robot_state(), env.reference_state()
+        x = split(peer.observation(obs, robot, ref))
+        fresh = obs.episode_start
+        now = torch.cat([ref.joint_pos[:, shuffled], ref.joint_vel[:, shuffled]], 1)
+        torch.testing.assert_close(x["motion_command"][fresh], now[fresh])
+        assert torch.equal(x["actions"][fresh], torch.zeros(int(fresh.sum()), J))
+        starts += int(fresh.sum())
+        obs, *_ = env.step(torch.zeros(3, J))
+    env.close()
+    assert starts > 3  # episodes ended and restarted during the run
