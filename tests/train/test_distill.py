@@ -170,9 +170,23 @@ def test_checkpoint_loads_in_eval_deploy_and_train(tmp_path):
         )[0].action_mean
     torch.testing.assert_close(action, expected)
     assert isinstance(load_bwm(path), torch.nn.Module)
-    cfg = TrainCfg(num_envs=8, iterations=0, model=SMALL, out_dir=tmp_path / "ft", init_from=path)
+    # Fine-tuning takes the network from the checkpoint; the warm-up moves the critic only.
+    cfg = TrainCfg(
+        num_envs=8,
+        iterations=2,
+        out_dir=tmp_path / "ft",
+        init_from=path,
+        critic_warmup_iterations=2,
+        num_threads=1,
+        progress=False,
+    )
     ft = build_runner(cfg, env=ToyEnv(8, seed=0))
+    assert ft.cfg.model == SMALL
     assert torch.equal(_params(ft), _params(runner))
+    ft.learn()
+    for name, p in ft.policy.named_parameters():
+        before = dict(runner.policy.named_parameters())[name]
+        assert torch.equal(p, before) != name.startswith("critic."), name
 
 
 def test_per_clip_teacher_is_the_one_with_the_higher_tracking_reward(g1):

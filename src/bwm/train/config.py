@@ -89,7 +89,12 @@ class TrainCfg:
     resume: Path | None = None
     """Checkpoint to continue exactly where it stopped (bit for bit on the CPU)."""
     init_from: Path | None = None
-    """Checkpoint whose weights initialise a new run (fine-tuning)."""
+    """Checkpoint whose weights initialise a new run (fine-tuning); its network settings
+    (policy kind, `model`, `mlp_hidden`) replace this config's, as the weights need them."""
+    critic_warmup_iterations: int = 0
+    """First iterations that train only the critic (value loss; actor, world model and
+    learning rate untouched), so a distilled or fine-tuned actor's first policy updates follow
+    a critic that already values it."""
     save_interval: int = 50
     """Iterations between checkpoints (the last one is always saved)."""
     num_threads: int = 2
@@ -110,6 +115,8 @@ class TrainCfg:
     """Hidden sizes of the MLP baseline's actor."""
 
     def __post_init__(self) -> None:
+        if self.critic_warmup_iterations < 0:
+            raise ValueError("critic_warmup_iterations must be >= 0")
         if self.num_envs < 1 or self.iterations < 0 or self.save_interval < 1:
             raise ValueError("num_envs and save_interval must be >= 1, iterations >= 0")
         if self.resume is not None and self.init_from is not None:

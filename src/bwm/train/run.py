@@ -46,9 +46,21 @@ def _progress(cfg: TrainCfg):
     return update, bar
 
 
+def network_of(cfg: TrainCfg, path: Path) -> TrainCfg:
+    """`cfg` with the network settings of checkpoint `path` (what its weights were made by)."""
+    from dataclasses import replace
+
+    from bwm.checkpoint import load_checkpoint
+
+    made = load_checkpoint(path)["train_cfg"]
+    return replace(cfg, policy=made.policy, model=made.model, mlp_hidden=made.mlp_hidden)
+
+
 def build_runner(cfg: TrainCfg, env=None, corpus: Corpus | None = None) -> Runner:
     """Everything but the loop; `env` may be given (tests, evaluation tools)."""
     torch.manual_seed(cfg.seed)
+    if cfg.init_from is not None:
+        cfg = network_of(cfg, cfg.init_from)
     corpus = corpus if corpus is not None or env is not None else _corpus(cfg)
     if env is None:
         from bwm.env.config import EnvCfg

@@ -112,10 +112,14 @@ class Runner:
         entropy = ev.entropy.mean()
         aux = self.policy.aux_loss(ev.aux)
         loss = surrogate + ppo.value_loss_coef * v_loss - ppo.entropy_coef * entropy + aux
+        warming_up = self.iteration < self.cfg.critic_warmup_iterations
+        if warming_up:  # only the critic's parameters receive a gradient
+            loss = ppo.value_loss_coef * v_loss
         _check_finite({"loss": loss}, f"iteration {self.iteration}", self.last_good)
         with torch.no_grad():
             kl = dist.mean(gaussian_kl(data["mean"], data["log_std"], ev.mean, ev.log_std))
-        self.lr = adapt_learning_rate(self.lr, float(kl), ppo.desired_kl, ppo.lr_bounds)
+        if not warming_up:
+            self.lr = adapt_learning_rate(self.lr, float(kl), ppo.desired_kl, ppo.lr_bounds)
         for group in self.optimizer.param_groups:
             group["lr"] = self.lr
         self.optimizer.zero_grad(set_to_none=True)
