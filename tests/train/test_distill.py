@@ -16,7 +16,7 @@ from bwm.env.config import EnvCfg
 from bwm.env.env import TrackingEnv
 from bwm.train.distill import DistillRunner, as_observation, imitation_losses, score_teachers
 from bwm.train.distill_config import DistillCfg, beta_at, learning_rate_at
-from bwm.train.distill_run import build_distill_runner
+from bwm.train.distill_run import build_distill_runner, ship_checkpoint
 
 SMALL = dataclasses.replace(_SMALL, critic_hidden=(64, 64))
 
@@ -170,6 +170,10 @@ def test_checkpoint_loads_in_eval_deploy_and_train(tmp_path):
         )[0].action_mean
     torch.testing.assert_close(action, expected)
     assert isinstance(load_bwm(path), torch.nn.Module)
+    shipped = ship_checkpoint(path, tmp_path / "shipped.pt")
+    assert shipped.stat().st_size < path.stat().st_size
+    torch.testing.assert_close(load_eval_policy(shipped, 8).act(as_observation(obs))[0], action)
+    path = shipped  # fine-tuning starts from the shipped file
     # Fine-tuning takes the network from the checkpoint; the warm-up moves the critic only.
     cfg = TrainCfg(
         num_envs=8,

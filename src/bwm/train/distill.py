@@ -23,8 +23,8 @@ from typing import Protocol
 import torch
 from torch import Tensor
 
-from bwm.state import Observation, TrackState
 from bwm.model.heads import action_log_prob
+from bwm.state import Observation, TrackState
 from bwm.train.distill_config import DistillCfg, beta_at, learning_rate_at
 from bwm.train.policies import Act
 from bwm.train.rollout import Segment, collect

@@ -146,4 +146,3 @@ def learning_rate_at(cfg: DistillCfg, iteration: int) -> float:
     last = max(cfg.iterations - 1, 1)
     w = 0.5 * (1.0 + math.cos(math.pi * min(iteration, last) / last))
     return cfg.final_learning_rate + (cfg.learning_rate - cfg.final_learning_rate) * w
-

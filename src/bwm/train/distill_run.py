@@ -1,4 +1,4 @@
-"""`run_distillation`: the corpus, environment, teachers, student and runner a `DistillCfg` names."""
+"""`run_distillation`: the corpus, environment, teachers, student and runner of a run."""
 
 from __future__ import annotations
 
@@ -122,3 +122,30 @@ def run_distillation(dcfg: DistillCfg, env=None, teachers=None) -> tuple[Distill
             bar.close()
         runner.writer.close()
     return runner, dcfg.out_dir / "latest.pt"
+
+
+SHIPPED_KEYS = (
+    "policy",
+    "train_cfg",
+    "train_cfg_dict",
+    "distill_cfg",
+    "iteration",
+    "samples",
+    "history",
+    "teacher_names",
+    "teacher_choice",
+    "teacher_scores",
+    "corpus_hash",
+    "code_version",
+)
+"""What a shipped student keeps of its run's checkpoint: enough for every loader and for
+`bwm train --init-from`, and its history for the model card; not the optimiser, episodes or
+random streams of the run (a resume needs the full checkpoint)."""
+
+
+def ship_checkpoint(path: Path, out: Path) -> Path:
+    """Write the student of checkpoint `path` to `out` with only `SHIPPED_KEYS`."""
+    from bwm.checkpoint import save_checkpoint
+
+    ck = load_checkpoint(path)
+    return save_checkpoint(out, {k: ck[k] for k in SHIPPED_KEYS if k in ck})
