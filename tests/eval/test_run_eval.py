@@ -37,13 +37,14 @@ def split_dir(g1, g1_model, tmp_path_factory):
 
 def test_table3_has_hold_the_paper_rows_and_the_criterion(split_dir, tmp_path, capsys):
     cfg = EvalCfg(workers=1, push_seeds=2)
-    results = run_eval([], split_dir, ["standard"], cfg, tmp_path, perturb=True)
+    results = run_eval([], split_dir, ["standard", "terrain"], cfg, tmp_path, perturb=True)
     assert list(results) == ["hold"]  # hold is always a row
     out = capsys.readouterr().out
     assert "| hold " in out and "SONIC (paper, other corpus and simulator)" in out
     assert "GigaBrain-WBC-0.5 (paper, other corpus and simulator)" in out
     assert "pose_error_m 0.25" in out and "profile 'eval' (torque actuation, 1000 Hz" in out
     assert "under pelvis pushes (2 seeds per clip)" in out
+    assert "No clips in split(s) ['terrain']" in out  # the flat corpus has no terrain
     record = json.loads((tmp_path / "eval.json").read_text())
     assert record["meta"]["physics"]["actuation"] == "torque"
     assert record["meta"]["thresholds"]["displacement_error_m"] == 0.5

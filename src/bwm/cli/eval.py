@@ -66,7 +66,9 @@ def _parse_splits(text: str) -> list[str]:
     return names
 
 
-def _notes(cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str]) -> list[str]:
+def _notes(
+    cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str], empty: list[str]
+) -> list[str]:
     th = ", ".join(f"{k} {v}" for k, v in cfg.thresholds().items() if not k.startswith("push"))
     kept = split_meta.get("terrain_not_held_out") or []
     lines = [
@@ -78,6 +80,8 @@ def _notes(cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str])
     ]
     if kept:
         lines.append(f"Terrain labels not held out (one clip each, kept for training): {kept}.")
+    if empty:
+        lines.append(f"No clips in split(s) {empty} of this split folder: not evaluated.")
     return lines + [f"WARNING: {w}" for w in warnings]
 
 
@@ -125,6 +129,7 @@ def run_eval(
     results: dict[str, dict[str, list[dict]]] = {}
     pushed: dict[str, list[dict]] = {}
     names: dict[str, str] = {}
+    empty = [s for s in splits if not load_split(split_dir, s)[0].clips]
     for spec, make_policy in factories.items():
         per_split: dict[str, list[dict]] = {}
         for split in splits:
@@ -140,7 +145,7 @@ def run_eval(
             corpus, _ = load_split(split_dir, "standard")
             pushed[name] = evaluate(make_env, make_policy, corpus, "standard", cfg, perturb=True)
     split_meta = read_meta(split_dir)
-    print(table3(results, _notes(cfg, scene, split_meta, warnings), paper_rows=True))
+    print(table3(results, _notes(cfg, scene, split_meta, warnings, empty), paper_rows=True))
     if perturb:
         print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
         print(perturb_table(pushed))
