@@ -1,15 +1,47 @@
-"""Checkpoints: written atomically, carrying the config, the corpus hash and the code version."""
+"""Checkpoints: tensors plus plain data, written atomically, read without running any code.
+
+A checkpoint is the nested dict its writer builds (weights, optimiser state, counters, the run's
+config). On save every value is reduced to tensors and builtins: a bwm config dataclass or
+named tuple becomes a dict tagged with its class (`module:qualname`), a `Path` and a numpy
+array are tagged too. The result is written with `torch.save` and read back with
+`torch.load(weights_only=True)`, whose unpickler builds tensors and builtins only, so a file
+from anywhere cannot run code when it is opened. Tagged classes are rebuilt only from an
+allowlist: dataclasses and named tuples defined in a `bwm.` module.
+
+Checkpoints from before this format stored pickled Python objects; they are refused with the
+way to convert them: `bwm checkpoint upgrade OLD NEW` (which unpickles, so only for files you
+trust).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
+import importlib.resources
+import pickle
 import subprocess
-from pathlib import Path
+from pathlib import Path, PurePath
+from typing import Any, NamedTuple
 
+import numpy as np
 import torch
 
 import bwm
 from bwm.atomic import atomic_write
 from bwm.errors import BwmInputError
+
+FORMAT_KEY = "__bwm_checkpoint__"
+"""Payload key holding the format version (absent: not written by this format)."""
+FORMAT_VERSION = 2
+"""Version 1 was a plain `torch.save` of Python objects (configs pickled as classes)."""
+TAG = "__bwm_type__"
+"""Key marking an encoded value: "dataclass", "namedtuple", "path" or "ndarray"."""
+PRETRAINED = "pretrained"
+"""Checkpoint path alias for the checkpoint shipped in `bwm/pretrained/`."""
+_UPGRADE_FIX = (
+    "convert it with `bwm checkpoint upgrade OLD NEW`, only if you trust where it came from "
+    "(converting unpickles it, which can run code)"
+)
 
 
 def code_version() -> str:
@@ -28,9 +60,124 @@ def code_version() -> str:
     return f"{bwm.__version__}+{sha}" if sha else bwm.__version__
 
 
+# ---- encoding: Python objects -> tensors and builtins -------------------------------------------
+def _class_name(cls: type) -> str:
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _is_namedtuple(value: object) -> bool:
+    return isinstance(value, tuple) and hasattr(type(value), "_fields")
+
+
+def encode(value: Any) -> Any:
+    """`value` as tensors and builtins only (see the module docstring); raises TypeError."""
+    if value is None or isinstance(value, bool | int | float | str | bytes | torch.Tensor):
+        return value
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        fields = {f.name: encode(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {TAG: "dataclass", "class": _class_name(type(value)), "fields": fields}
+    if _is_namedtuple(value):
+        fields = {k: encode(v) for k, v in zip(value._fields, value, strict=True)}
+        return {TAG: "namedtuple", "class": _class_name(type(value)), "fields": fields}
+    if isinstance(value, tuple | list):
+        return type(value)(encode(v) for v in value)
+    if isinstance(value, dict):
+        return {k: encode(v) for k, v in value.items()}
+    if isinstance(value, PurePath):
+        return {TAG: "path", "value": str(value)}
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biuf":
+            raise TypeError(f"cannot store a numpy array of dtype {value.dtype} in a checkpoint")
+        return {TAG: "ndarray", "value": torch.from_numpy(np.ascontiguousarray(value))}
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, torch.dtype | torch.device):
+        return value
+    raise TypeError(
+        f"cannot store a {type(value).__qualname__} in a checkpoint: use tensors, builtins, "
+        "paths, numpy arrays, or dataclasses and named tuples defined in bwm"
+    )
+
+
+# ---- decoding: the allowlist ---------------------------------------------------------------------
+def allowed_class(name: str) -> type:
+    """The bwm dataclass or named tuple `module:qualname` names; ValueError for anything else."""
+    module, _, qualname = name.partition(":")
+    if not (module == "bwm" or module.startswith("bwm.")) or not qualname:
+        raise ValueError(f"class {name!r} is not defined in bwm")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError):
+        raise ValueError(f"class {name!r} does not exist in this bwm") from None
+    if not isinstance(obj, type) or _class_name(obj) != name:
+        raise ValueError(f"{name!r} is not a class defined there")
+    if not (dataclasses.is_dataclass(obj) or (issubclass(obj, tuple) and hasattr(obj, "_fields"))):
+        raise ValueError(f"class {name!r} is neither a dataclass nor a named tuple")
+    return obj
+
+
+def _build(tag: str, cls: type, fields: dict) -> Any:
+    if tag == "namedtuple":
+        unknown = set(fields) - set(cls._fields)
+    else:
+        names = {f.name for f in dataclasses.fields(cls) if f.init}
+        unknown = set(fields) - {f.name for f in dataclasses.fields(cls)}
+        fields = {k: v for k, v in fields.items() if k in names}
+    if unknown:
+        raise ValueError(f"{_class_name(cls)} has no field(s) {sorted(unknown)}")
+    try:
+        return cls(**fields)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"cannot rebuild {_class_name(cls)}: {exc}") from None
+
+
+def decode(value: Any) -> Any:
+    """Inverse of `encode`; raises ValueError on a tag or class it does not admit."""
+    if isinstance(value, dict):
+        if TAG not in value:
+            return {k: decode(v) for k, v in value.items()}
+        tag = value[TAG]
+        if tag == "path" and isinstance(value.get("value"), str):
+            return Path(value["value"])
+        if tag == "ndarray" and isinstance(value.get("value"), torch.Tensor):
+            return value["value"].numpy()
+        if tag in ("dataclass", "namedtuple") and isinstance(value.get("fields"), dict):
+            cls = allowed_class(str(value.get("class")))
+            if (tag == "dataclass") != dataclasses.is_dataclass(cls):
+                raise ValueError(f"{value.get('class')!r} is not a {tag}")
+            return _build(tag, cls, {k: decode(v) for k, v in value["fields"].items()})
+        raise ValueError(f"unknown encoded value {tag!r}")
+    if isinstance(value, tuple | list):
+        return type(value)(decode(v) for v in value)
+    return value
+
+
+# ---- files ------------------------------------------------------------------------------------
+def resolve_checkpoint(path: str | Path) -> Path:
+    """`path`, or for `pretrained` the single checkpoint shipped in `bwm/pretrained/`."""
+    if str(path) != PRETRAINED:
+        return Path(path)
+    folder = importlib.resources.files("bwm") / "pretrained"
+    found = (
+        sorted(p.name for p in folder.iterdir() if p.name.endswith(".pt"))
+        if folder.is_dir()
+        else []
+    )
+    if len(found) != 1:
+        raise BwmInputError(
+            PRETRAINED,
+            f"this bwm ships {len(found)} pretrained checkpoints ({', '.join(found) or 'none'})",
+            "name a checkpoint file, e.g. one written by `bwm train`",
+        )
+    return Path(str(folder / found[0]))
+
+
 def save_checkpoint(path: str | Path, payload: dict) -> Path:
-    """torch.save to a temporary name in the same folder, then rename."""
-    return atomic_write(path, lambda p: torch.save(payload, p))
+    """Encode `payload` to tensors and builtins and `torch.save` it atomically."""
+    data = encode({**payload, FORMAT_KEY: FORMAT_VERSION})
+    return atomic_write(path, lambda p: torch.save(data, p))
 
 
 def load_checkpoint(
@@ -40,19 +187,96 @@ def load_checkpoint(
 ) -> dict:
     """Read a checkpoint written by `save_checkpoint`; one clear error otherwise.
 
-    `keys` must be in it: a run's checkpoint by default (a rank's part names its own).
+    `keys` must be in it: a run's checkpoint by default (a rank's part names its own). The file
+    is read with `weights_only=True`: nothing in it can run code.
     """
-    path = Path(path)
+    path = resolve_checkpoint(path)
     if not path.is_file():
         raise BwmInputError(
             path, "no such checkpoint", "train one with `bwm train` or check the path"
         )
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:
+        raw = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError:
         raise BwmInputError(
-            path, f"not a readable checkpoint ({exc})", "use a file written by `bwm train`"
+            path, "holds pickled Python objects (an old checkpoint, or not bwm's)", _UPGRADE_FIX
         ) from None
-    if not isinstance(payload, dict) or any(k not in payload for k in keys):
+    except Exception as exc:  # torch reports a bad archive in many exception types
+        raise BwmInputError(
+            path,
+            f"not a readable checkpoint ({type(exc).__name__})",
+            "use a file written by `bwm train`",
+        ) from None
+    if not isinstance(raw, dict) or raw.get(FORMAT_KEY) != FORMAT_VERSION:
         raise BwmInputError(path, "not a bwm checkpoint", "use a file written by `bwm train`")
+    try:
+        payload = decode(raw)
+    except ValueError as exc:
+        raise BwmInputError(
+            path, f"holds data this bwm does not read ({exc})", "use a file written by `bwm train`"
+        ) from None
+    del payload[FORMAT_KEY]
+    if any(k not in payload for k in keys):
+        raise BwmInputError(
+            path,
+            f"not a bwm checkpoint (needs {', '.join(keys)})",
+            "use a file written by `bwm train`",
+        )
     return payload
+
+
+def upgrade_checkpoint(old: str | Path, new: str | Path) -> Path:
+    """Rewrite a checkpoint of the old pickled format in this one. Unpickles: trusted files only."""
+    old = Path(old)
+    if not old.is_file():
+        raise BwmInputError(old, "no such checkpoint", "check the path")
+    try:
+        payload = torch.load(old, map_location="cpu", weights_only=False)
+    except Exception as exc:
+        raise BwmInputError(old, f"not a readable checkpoint ({exc})", "check the file") from None
+    if not isinstance(payload, dict):
+        raise BwmInputError(old, "not a bwm checkpoint", "use a file written by `bwm train`")
+    payload.pop(FORMAT_KEY, None)
+    try:
+        return save_checkpoint(new, payload)
+    except TypeError as exc:
+        raise BwmInputError(old, f"cannot convert ({exc})", "convert it by hand") from None
+
+
+# ---- the trained policy ------------------------------------------------------------------------
+class TrainedPolicy(NamedTuple):
+    """A checkpoint's actor-critic, in eval mode, with its run's config."""
+
+    module: torch.nn.Module
+    """The BWM or MLP actor-critic (`build_policy`), weights loaded."""
+    cfg: Any
+    """The run's config (`TrainCfg`): `policy` names the kind, `model` the network."""
+    path: Path
+    """The file it came from (the alias resolved)."""
+
+
+def load_policy(path: str | Path, device: str | torch.device = "cpu") -> TrainedPolicy:
+    """The trained actor-critic in checkpoint `path` (or `pretrained`), on `device`."""
+    from bwm.train.factory import build_policy
+
+    path = resolve_checkpoint(path)
+    ck = load_checkpoint(path, device)
+    cfg, weights = ck["train_cfg"], ck["policy"]
+    if not dataclasses.is_dataclass(cfg) or not isinstance(weights, dict):
+        raise BwmInputError(
+            path, "its config or weights are malformed", "use a file written by `bwm train`"
+        )
+    critic = weights.get("critic.net.0.weight")
+    if not isinstance(critic, torch.Tensor) or critic.ndim != 2:
+        raise BwmInputError(path, "has no critic weights", "use a file written by `bwm train`")
+    if hasattr(cfg, "device"):  # trained on a GPU, loaded wherever the caller runs
+        cfg = dataclasses.replace(cfg, device=str(device))
+    module = build_policy(cfg, critic.shape[1])
+    try:
+        module.load_state_dict(weights)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else "mismatch"
+        raise BwmInputError(
+            path, f"weights do not fit its config ({first})", "use a file written by `bwm train`"
+        ) from None
+    return TrainedPolicy(module.eval(), cfg, path)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import types
 
 import pytest
 import torch
@@ -35,11 +34,16 @@ def plant(g1):
 
 @pytest.fixture(scope="session")
 def checkpoint_path(tmp_path_factory, small_model):
-    """A checkpoint in `bwm train`'s layout (policy state under "model.", the train config)."""
+    """A checkpoint in `bwm train`'s layout: the actor-critic's state, the train config."""
+    from bwm.checkpoint import save_checkpoint
+    from bwm.train.config import TrainCfg
+    from bwm.train.factory import build_policy
+
     path = tmp_path_factory.mktemp("ckpt") / "small.pt"
-    policy = {f"model.{k}": v for k, v in small_model.state_dict().items()}
-    cfg = types.SimpleNamespace(policy="bwm", model=small_model.cfg)
-    torch.save({"policy": policy, "train_cfg": cfg}, path)
+    cfg = TrainCfg(policy="bwm", num_envs=4, model=small_model.cfg)
+    policy = build_policy(cfg, critic_dim=16)
+    policy.model.load_state_dict(small_model.state_dict())
+    save_checkpoint(path, {"policy": policy.state_dict(), "train_cfg": cfg})
     return path
 
 

@@ -14,10 +14,9 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from bwm.checkpoint import load_checkpoint
+from bwm.checkpoint import load_policy
 from bwm.controller import Controller
 from bwm.filter import R_SAFE, FilterCfg
-from bwm.train.factory import build_policy
 
 
 @dataclass
@@ -53,13 +52,8 @@ class EvalPolicy:
 
 def load_eval_policy(path: str | Path, num_envs: int, r_safe: float = R_SAFE) -> EvalPolicy:
     """The policy in checkpoint `path` for `num_envs` environments."""
-    ck = load_checkpoint(path)
-    cfg = ck["train_cfg"]
-    critic_dim = ck["policy"]["critic.net.0.weight"].shape[1]
-    module = build_policy(cfg, critic_dim)
-    module.load_state_dict(ck["policy"])
-    module.eval()
-    stem = Path(path).stem if Path(path).stem != "latest" else Path(path).parent.name
+    module, cfg, path = load_policy(path)
+    stem = path.stem if path.stem != "latest" else path.parent.name
     if cfg.policy == "mlp":
         return EvalPolicy(f"{stem} (MLP)", "mlp", module, None)
     label = "off" if math.isinf(r_safe) else f"{r_safe:g}"
