@@ -17,6 +17,9 @@ suffix and resamples to the requested rate. Writers write to a temporary name, t
 from __future__ import annotations
 
 import pickle
+import warnings
+import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -28,10 +31,26 @@ from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.motion.quat import from_xyzw, to_xyzw
 from bwm.motion.resample import resample
+from bwm.motion.safe_pickle import MAX_PICKLE_BYTES, restricted_loads
 from bwm.robots.model import RobotModel
 
 LAFAN_CSV_FPS = 30.0
 """Frame rate of the LAFAN1-G1 CSV convention (the file does not store it)."""
+MAX_NPZ_BYTES = 1 << 31
+"""Largest total uncompressed size of an `.npz` read (2 GiB): a bigger one is not a clip."""
+NUMERIC_KINDS = "iuf"
+"""numpy dtype kinds accepted for numbers (ints, unsigned ints, floats; not strings)."""
+_ARCHIVE_ERRORS = (
+    OSError,
+    EOFError,
+    ValueError,
+    zipfile.BadZipFile,
+    zlib.error,
+    NotImplementedError,
+    KeyError,
+    MemoryError,
+)
+"""What numpy and zipfile raise on a damaged archive (bad CRC, truncation, object arrays)."""
 
 
 def _map_joints(
@@ -63,16 +82,41 @@ def _map_joints(
     return cols[:, [names.index(n) for n in robot_joints]]
 
 
+def _numeric(path: Path, key: str, value: object) -> np.ndarray:
+    """`value` as a float64 array if it holds numbers (strings and objects are refused)."""
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError):  # ragged lists
+        arr = np.asarray(None)
+    if arr.dtype.kind not in NUMERIC_KINDS:
+        raise BwmInputError(
+            path, f"`{key}` holds {arr.dtype} values, not numbers", f"store `{key}` as floats"
+        )
+    return arr.astype(np.float64)
+
+
 def _fps(path: Path, raw: dict) -> float:
     if "fps" not in raw:
         raise BwmInputError(path, "no `fps` field", "store the frame rate as `fps`")
-    return float(np.asarray(raw["fps"]).reshape(-1)[0])
+    fps = _numeric(path, "fps", raw["fps"])
+    if fps.size != 1:
+        raise BwmInputError(path, f"`fps` has {fps.size} values", "store one frame rate as `fps`")
+    return float(fps.reshape(-1)[0])
+
+
+def _names(path: Path, raw: dict, key: str) -> tuple[str, ...] | None:
+    if key not in raw:
+        return None
+    names = np.asarray(raw[key])
+    if names.ndim != 1 or names.dtype.kind not in "US":
+        raise BwmInputError(path, f"`{key}` is not a list of names", f"store `{key}` as strings")
+    return tuple(str(n) for n in names)
 
 
 def _array(path: Path, raw, key: str, ndim: int) -> np.ndarray:
     if key not in raw:
         raise BwmInputError(path, f"no `{key}` field", f"store `{key}` (see bwm.motion.io)")
-    arr = np.asarray(raw[key], dtype=np.float64)
+    arr = _numeric(path, key, raw[key])
     if arr.ndim != ndim:
         raise BwmInputError(
             path,
@@ -82,13 +126,30 @@ def _array(path: Path, raw, key: str, ndim: int) -> np.ndarray:
     return arr
 
 
+def _load_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of an `.npz`; one `BwmInputError` for any damage (pickles never load)."""
+    fix = "re-export the clip (the file is damaged or not an .npz archive)"
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            if not isinstance(f, np.lib.npyio.NpzFile):
+                raise BwmInputError(path, "is a single .npy array, not an .npz archive", fix)
+            size = sum(info.file_size for info in f.zip.infolist())
+            if size > MAX_NPZ_BYTES:
+                raise BwmInputError(path, f"unpacks to {size / 1e9:.1f} GB", "split the clip")
+            return {k: f[k] for k in f.files}
+    except _ARCHIVE_ERRORS as exc:
+        if isinstance(exc, BwmInputError):
+            raise
+        detail = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise BwmInputError(path, f"not a readable .npz archive ({detail})", fix) from None
+
+
 def read_npz(path: Path, robot_joints: tuple[str, ...]) -> Motion:
     """Read a tracking NPZ in either variant (see the module docstring)."""
-    with np.load(path, allow_pickle=False) as f:
-        raw = {k: f[k] for k in f.files}
+    raw = _load_npz(path)
     fps = _fps(path, raw)
     joint_pos = _array(path, raw, "joint_pos", 2)
-    names = tuple(str(n) for n in raw["joint_names"]) if "joint_names" in raw else None
+    names = _names(path, raw, "joint_names")
     n_joints = len(names) if names is not None else len(robot_joints)
     if joint_pos.shape[1] == n_joints + 7:
         root_pos, root_quat, cols, variant = (
@@ -100,8 +161,14 @@ def read_npz(path: Path, robot_joints: tuple[str, ...]) -> Motion:
     elif joint_pos.shape[1] == n_joints:
         body_pos = _array(path, raw, "body_pos_w", 3)
         body_quat = _array(path, raw, "body_quat_w", 3)
-        bodies = [str(b) for b in raw.get("body_names", [])]
+        bodies = list(_names(path, raw, "body_names") or ())
         root = bodies.index("pelvis") if "pelvis" in bodies else 0
+        if min(body_pos.shape[1], body_quat.shape[1]) <= root:
+            raise BwmInputError(
+                path,
+                f"`body_pos_w` / `body_quat_w` hold no body {root} (the root)",
+                "store the pelvis pose as body 0, or name the bodies in `body_names`",
+            )
         root_pos, root_quat, cols, variant = (
             body_pos[:, root],
             body_quat[:, root],
@@ -131,10 +198,13 @@ def read_npz(path: Path, robot_joints: tuple[str, ...]) -> Motion:
 def read_csv(path: Path, robot_joints: tuple[str, ...], fps: float = LAFAN_CSV_FPS) -> Motion:
     """Read a LAFAN1-G1 CSV (root xyz, root quaternion xyzw, joints; no header)."""
     try:
-        rows = np.loadtxt(path, delimiter=",", ndmin=2, dtype=np.float64)
-    except ValueError as exc:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # an empty file: reported below as 0 columns
+            rows = np.loadtxt(path, delimiter=",", ndmin=2, dtype=np.float64)
+    except (ValueError, OSError, IndexError) as exc:
+        detail = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
         raise BwmInputError(
-            path, f"not a numeric CSV ({exc})", "write comma-separated numbers only, no header"
+            path, f"not a numeric CSV ({detail})", "write comma-separated numbers only, no header"
         ) from None
     if rows.shape[1] != 7 + len(robot_joints):
         raise BwmInputError(
@@ -155,12 +225,24 @@ def read_csv(path: Path, robot_joints: tuple[str, ...], fps: float = LAFAN_CSV_F
 
 
 def read_pkl(path: Path, robot_joints: tuple[str, ...]) -> Motion:
-    """Read a GMR retarget pickle (`fps`, `root_pos`, `root_rot` xyzw, `dof_pos`)."""
-    with open(path, "rb") as f:
-        try:
-            raw = pickle.load(f)
-        except Exception as exc:
-            raise BwmInputError(path, f"not a readable pickle ({exc})", "re-export it") from None
+    """Read a GMR retarget pickle (`fps`, `root_pos`, `root_rot` xyzw, `dof_pos`).
+
+    With `bwm.motion.safe_pickle`: only builtins and numeric arrays load, nothing runs.
+    """
+    if path.stat().st_size > MAX_PICKLE_BYTES:
+        raise BwmInputError(path, "is larger than 1 GiB", "split the clip")
+    try:
+        raw = restricted_loads(path.read_bytes())
+    except pickle.UnpicklingError as exc:
+        raise BwmInputError(
+            path,
+            f"not a GMR motion pickle ({exc})",
+            "GMR files hold only numbers, names and arrays: re-export it with GMR",
+        ) from None
+    except Exception as exc:  # a damaged pickle fails in any of ~10 types
+        raise BwmInputError(
+            path, f"not a readable pickle ({type(exc).__name__})", "re-export it"
+        ) from None
     if not isinstance(raw, dict):
         raise BwmInputError(path, f"holds a {type(raw).__name__}, not a dict", "store GMR's dict")
     dof = _array(path, raw, "dof_pos", 2)

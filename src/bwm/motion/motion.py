@@ -15,6 +15,11 @@ from bwm.errors import BwmInputError
 
 UNIT_QUAT_TOLERANCE = 1e-3
 """Largest accepted deviation of a root quaternion's norm from 1 (larger is a bad file)."""
+FPS_RANGE_HZ = (1.0, 10_000.0)
+"""Frame rates a clip may have (outside: a corrupt or mislabelled `fps`)."""
+MAX_DURATION_S = 4 * 3600.0
+"""Longest clip accepted; a longer one is a corrupt `fps` or frame count (and resampling it
+would exhaust memory)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,9 +78,18 @@ class Motion:
 
 def validate_arrays(source: str, m: Motion) -> None:
     """Raise one `BwmInputError` naming `source` if the arrays cannot form a clip."""
-    if not np.isfinite(m.fps) or m.fps <= 0:
-        raise BwmInputError(source, f"fps is {m.fps}", "store a positive frame rate as `fps`")
+    lo, hi = FPS_RANGE_HZ
+    if not lo <= m.fps <= hi:  # also False for NaN
+        raise BwmInputError(
+            source, f"fps is {m.fps}", f"store the frame rate as `fps`, {lo:g} to {hi:g} Hz"
+        )
     t = np.shape(m.root_pos_w)[0] if np.ndim(m.root_pos_w) else 0
+    if (t - 1) / m.fps > MAX_DURATION_S:
+        raise BwmInputError(
+            source,
+            f"{t} frames at {m.fps:g} Hz last {(t - 1) / m.fps:.0f} s",
+            f"split the clip into parts under {MAX_DURATION_S:.0f} s or fix its `fps`",
+        )
     expected = {"root_pos_w": (t, 3), "root_quat_w": (t, 4), "joint_pos": (t, len(m.joint_names))}
     for name, shape in expected.items():
         got = np.shape(getattr(m, name))
