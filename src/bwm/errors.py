@@ -14,3 +14,7 @@ class BwmInputError(ValueError):
         self.fix = fix
         where = f"{self.source}: " if self.source else ""
         super().__init__(f"{where}{problem}. Fix: {fix}")
+
+    def __reduce__(self):
+        """Rebuilt from its three parts (it crosses process pools, e.g. evaluation workers)."""
+        return type(self), (self.source, self.problem, self.fix)

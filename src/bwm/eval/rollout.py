@@ -147,11 +147,19 @@ def evaluate(checkpoint: Path, corpus: Corpus, fallen: bool, cfg: EvalCfg) -> li
     args = [(checkpoint, corpus, ch, fallen, cfg, 1) for ch in chunks]
     if cfg.backend == "ray":
         return _on_ray(args, workers)
+    _check_checkpoint(checkpoint)
     if workers == 1:
         return _evaluate_chunk(args[0])
     # spawn, not fork: a forked child inherits torch's OpenMP pool mid-state and can hang.
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         return [row for rows in pool.map(_evaluate_chunk, args) for row in rows]
+
+
+def _check_checkpoint(checkpoint: Path) -> None:
+    """Refuse a bad checkpoint here, in one line, before any worker starts."""
+    from bwm.checkpoint import load_policy
+
+    load_policy(checkpoint)
 
 
 def _on_ray(args: list[tuple], workers: int) -> list[dict]:
@@ -161,6 +169,7 @@ def _on_ray(args: list[tuple], workers: int) -> list[dict]:
         raise BwmInputError(
             "--backend ray", "Ray is not installed", "pip install 'bwm[ray]'"
         ) from None
+    _check_checkpoint(args[0][0])
     if not ray.is_initialized():
         cluster = os.environ.get("RAY_ADDRESS")
         ray.init(address=cluster, include_dashboard=False, num_cpus=None if cluster else workers)
