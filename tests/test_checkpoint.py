@@ -228,6 +228,6 @@ def test_a_trained_checkpoint_runs_in_export_play_and_eval(tmp_path, g1, g1_mode
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))  # the console reads R_safe from stdin
     assert main(play) == 0
     policy = load_eval_policy(latest, num_envs=2)
-    ours = runner.policy.state_dict()
+    ours = runner.policy.model.state_dict()
     assert all(torch.equal(ours[k], v) for k, v in policy.module.state_dict().items())
     assert "BWM" in policy.name and policy.controller is not None

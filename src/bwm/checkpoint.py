@@ -21,7 +21,7 @@ import importlib.resources
 import pickle
 import subprocess
 from pathlib import Path, PurePath
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import torch
@@ -243,40 +243,44 @@ def upgrade_checkpoint(old: str | Path, new: str | Path) -> Path:
         raise BwmInputError(old, f"cannot convert ({exc})", "convert it by hand") from None
 
 
-# ---- the trained policy ------------------------------------------------------------------------
-class TrainedPolicy(NamedTuple):
-    """A checkpoint's actor-critic, in eval mode, with its run's config."""
-
-    module: torch.nn.Module
-    """The BWM or MLP actor-critic (`build_policy`), weights loaded."""
-    cfg: Any
-    """The run's config (`TrainCfg`): `policy` names the kind, `model` the network."""
-    path: Path
-    """The file it came from (the alias resolved)."""
+# ---- the trained network -----------------------------------------------------------------------
+def _bad(path: Path, problem: str) -> BwmInputError:
+    return BwmInputError(path, problem, "use a file written by `bwm train`")
 
 
-def load_policy(path: str | Path, device: str | torch.device = "cpu") -> TrainedPolicy:
-    """The trained actor-critic in checkpoint `path` (or `pretrained`), on `device`."""
-    from bwm.train.factory import build_policy
+def load_network(
+    path: str | Path, device: str | torch.device = "cpu"
+) -> tuple[Any, torch.nn.Module]:
+    """The trained network of a `bwm train` checkpoint, ready to act: (train_cfg, module).
+
+    `path` may be `pretrained` (the checkpoint shipped with bwm). The BWM comes back as its
+    `BehaviorWorldModel` (the critic is dropped), the MLP baseline as its `MLPTracker`; neither
+    needs the training stack. Evaluation and deployment both call this.
+    """
+    from bwm.model import BehaviorWorldModel
+    from bwm.model.mlp import MLPTracker
+    from bwm.observations import FRAME_DIM
 
     path = resolve_checkpoint(path)
     ck = load_checkpoint(path, device)
     cfg, weights = ck["train_cfg"], ck["policy"]
-    if not dataclasses.is_dataclass(cfg) or not isinstance(weights, dict):
-        raise BwmInputError(
-            path, "its config or weights are malformed", "use a file written by `bwm train`"
-        )
-    critic = weights.get("critic.net.0.weight")
-    if not isinstance(critic, torch.Tensor) or critic.ndim != 2:
-        raise BwmInputError(path, "has no critic weights", "use a file written by `bwm train`")
-    if hasattr(cfg, "device"):  # trained on a GPU, loaded wherever the caller runs
-        cfg = dataclasses.replace(cfg, device=str(device))
-    module = build_policy(cfg, critic.shape[1])
+    if not isinstance(weights, dict) or getattr(cfg, "policy", None) not in ("bwm", "mlp"):
+        raise _bad(path, "its config or weights are malformed")
+    m = cfg.model
+    if cfg.policy == "mlp":
+        critic = weights.get("critic.net.0.weight")
+        if not isinstance(critic, torch.Tensor) or critic.ndim != 2:
+            raise _bad(path, "has no critic weights")
+        dims = (FRAME_DIM, m.state_dim, m.action_dim, critic.shape[1])
+        module = MLPTracker(*dims, cfg.mlp_hidden, m)
+    else:
+        module = BehaviorWorldModel(m)
+        prefix = "model."
+        weights = {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
     try:
         module.load_state_dict(weights)
     except RuntimeError as exc:
-        first = str(exc).splitlines()[0] if str(exc) else "mismatch"
-        raise BwmInputError(
-            path, f"weights do not fit its config ({first})", "use a file written by `bwm train`"
+        raise _bad(
+            path, f"its weights do not fit its config ({str(exc).splitlines()[0]})"
         ) from None
-    return TrainedPolicy(module.eval(), cfg, path)
+    return cfg, module.to(device).eval()

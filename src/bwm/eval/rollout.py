@@ -157,9 +157,9 @@ def evaluate(checkpoint: Path, corpus: Corpus, fallen: bool, cfg: EvalCfg) -> li
 
 def _check_checkpoint(checkpoint: Path) -> None:
     """Refuse a bad checkpoint here, in one line, before any worker starts."""
-    from bwm.checkpoint import load_policy
+    from bwm.checkpoint import load_network
 
-    load_policy(checkpoint)
+    load_network(checkpoint)
 
 
 def _on_ray(args: list[tuple], workers: int) -> list[dict]:
