@@ -1,9 +1,8 @@
-"""`make_clip`: plan, solve, place in the world, and cache one procedural clip."""
+"""`make_clip`: plan, solve, place in the world, and cache one procedural clip (as .npz)."""
 
 from __future__ import annotations
 
 import os
-import pickle
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -11,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from bwm.atomic import atomic_write_bytes
 from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.robots import get_robot
@@ -181,7 +179,7 @@ def _stance(plan: Plan) -> np.ndarray:
 
 
 def cache_root() -> Path:
-    """Folder of cached clips: $BWM_CACHE/synth (default ~/.cache/bwm/synth)."""
+    """Folder of cached clips (.npz): $BWM_CACHE/synth (default ~/.cache/bwm/synth)."""
     return Path(os.environ.get("BWM_CACHE", Path.home() / ".cache" / "bwm")) / "synth"
 
 
@@ -193,16 +191,15 @@ def make_clip(kind: str, seed: int, *, use_cache: bool = True) -> SynthClip:
         seed: Any non-negative integer; the same (kind, seed) always gives the same clip.
         use_cache: Read and write the on-disk cache (IK takes about a second per clip).
     """
-    path = cache_root() / f"v{SYNTH_VERSION}" / f"{kind}_{seed}.pkl"
-    if use_cache and path.is_file():
-        try:
-            with path.open("rb") as f:
-                return pickle.load(f)
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
-            pass  # A truncated or stale cache entry is regenerated below.
+    from bwm.synth.cache import read_clip, write_clip
+
+    path = cache_root() / f"v{SYNTH_VERSION}" / f"{kind}_{seed}.npz"
+    cached = read_clip(path) if use_cache and path.is_file() else None
+    if cached is not None:
+        return cached
     clip = generate(kind, seed)
     if use_cache:
-        atomic_write_bytes(path, pickle.dumps(clip))
+        write_clip(path, clip)
     return clip
 
 
