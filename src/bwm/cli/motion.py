@@ -18,6 +18,9 @@ from bwm.robots.model import RobotModel
 def info(files: list[Path], /, robot: str = "g1", csv_fps: float = 30.0) -> int:
     """Print duration, frame rate, ranges and validation findings of motion files.
 
+    An unreadable file is reported in one line and the others are still summarised; the exit
+    code is then 2.
+
     Args:
         files: Motion files (.npz, .csv, .pkl).
         robot: Robot the motions are retargeted to.
@@ -39,7 +42,7 @@ def info(files: list[Path], /, robot: str = "g1", csv_fps: float = 30.0) -> int:
         ]
     print(markdown_table(CLIP_COLUMNS, rows))
     print("\n".join(notes))
-    return 1 if failed else 0
+    return 2 if failed else 0
 
 
 def convert(

@@ -31,7 +31,7 @@ from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.motion.quat import from_xyzw, to_xyzw
 from bwm.motion.resample import resample
-from bwm.motion.safe_pickle import MAX_PICKLE_BYTES, restricted_loads
+from bwm.motion.safe_pickle import MAX_PICKLE_BYTES, Refused, restricted_loads
 from bwm.robots.model import RobotModel
 
 LAFAN_CSV_FPS = 30.0
@@ -233,7 +233,7 @@ def read_pkl(path: Path, robot_joints: tuple[str, ...]) -> Motion:
         raise BwmInputError(path, "is larger than 1 GiB", "split the clip")
     try:
         raw = restricted_loads(path.read_bytes())
-    except pickle.UnpicklingError as exc:
+    except Refused as exc:
         raise BwmInputError(
             path,
             f"not a GMR motion pickle ({exc})",

@@ -19,10 +19,14 @@ MAX_PICKLE_BYTES = 1 << 30
 """Largest `.pkl` read (1 GiB); GMR clips are a few MB."""
 
 
+class Refused(pickle.UnpicklingError):
+    """The file names something outside the allowlist (it was not run)."""
+
+
 def _dtype(*args, **kwargs) -> np.dtype:
     dtype = np.dtype(*args, **kwargs)
     if dtype.hasobject:
-        raise pickle.UnpicklingError(f"dtype {dtype} holds Python objects")
+        raise Refused(f"dtype {dtype} holds Python objects")
     return dtype
 
 
@@ -52,19 +56,24 @@ def _numpy_globals() -> dict[tuple[str, str], object]:
 def _latin1(text: str, encoding: str = "latin1") -> bytes:
     """`_codecs.encode` as protocols 0-2 use it for bytes (latin-1 only)."""
     if not isinstance(text, str) or encoding not in ("latin1", "latin-1"):
-        raise pickle.UnpicklingError("refused a codec other than latin-1")
+        raise Refused("refused a codec other than latin-1")
     return text.encode("latin-1")
 
 
 def _frombuffer(buf, dtype, shape, order) -> np.ndarray:
     """Protocol 5 array reconstructor of numpy, with the dtype checked."""
     if not isinstance(dtype, np.dtype) or dtype.hasobject:
-        raise pickle.UnpicklingError("array buffer with a non-numeric dtype")
+        raise Refused("array buffer with a non-numeric dtype")
     return np.frombuffer(buf, dtype=dtype).reshape(shape, order=order).copy()
 
 
-class RestrictedUnpickler(pickle.Unpickler):
-    """Unpickles builtins and numeric numpy arrays; any other global is an UnpicklingError."""
+class RestrictedUnpickler(pickle._Unpickler):
+    """Unpickles builtins and numeric numpy arrays; any other global is `Refused`.
+
+    Built on the pure-Python unpickler: the C one sizes its memo table from an index in the
+    file, so one corrupted `LONG_BINPUT` asks it for gigabytes (found by the fuzz tests); here
+    the memo is a dict, and a damaged file costs only its own length.
+    """
 
     _ALLOWED = None
 
@@ -75,11 +84,11 @@ class RestrictedUnpickler(pickle.Unpickler):
         try:
             return RestrictedUnpickler._ALLOWED[(module, name)]
         except KeyError:
-            raise pickle.UnpicklingError(f"refused to load {module}.{name}") from None
+            raise Refused(f"refused to load {module}.{name}") from None
 
     def persistent_load(self, pid: object) -> object:
         """Persistent ids name external objects: never in a GMR file."""
-        raise pickle.UnpicklingError("refused a persistent id")
+        raise Refused("refused a persistent id")
 
 
 def restricted_loads(data: bytes) -> object:
