@@ -20,19 +20,29 @@ def build_splits_cmd(
 ) -> int:
     """Write the Standard, Terrain, OOD and Fall manifests (and the training remainder).
 
+    An unreadable clip is reported and left out, the others are split (exit code 1).
+
     Args:
         corpus: Corpus manifest.
         out: Folder for the split manifests and the OOD clips.
         seed: Seed of the hold-out and of the OOD generators.
         standard_fraction: Fraction of flat clips held out as Standard.
     """
-    splits = build_splits(
-        load_corpus(corpus), out, SplitCfg(seed=seed, standard_fraction=standard_fraction)
-    )
+    skipped = []
+
+    def report(name: str, exc: BwmInputError) -> None:
+        skipped.append(name)
+        print(f"skipped {name}: {exc}")
+
+    cfg = SplitCfg(seed=seed, standard_fraction=standard_fraction)
+    splits = build_splits(load_corpus(corpus), out, cfg, on_skip=report)
     for name, split in splits.items():
         print(f"{name:9} {len(split.clips):4d} clips  {split.duration_s:7.1f} s")
-    print(f"wrote {out / 'splits.json'}")
-    return 0
+    print(
+        f"wrote {out / 'splits.json'}"
+        + (f" ({len(skipped)} unreadable clips left out)" if skipped else "")
+    )
+    return 1 if skipped else 0
 
 
 def _parse_splits(text: str) -> list[str]:

@@ -12,11 +12,13 @@ the training manifest of what is left, and `splits.json` saying which split star
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from bwm.errors import BwmInputError
 from bwm.eval.ood import OOD_KINDS, OODCfg, make_ood
 from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
 from bwm.motion.io import read_motion, write_npz
@@ -74,11 +76,37 @@ def _ood_clips(standard: list[ClipEntry], out: Path, cfg: SplitCfg, rm: RobotMod
     return clips
 
 
-def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict[str, Corpus]:
-    """Write the four split manifests, the training manifest and `splits.json` under `out`."""
+def _readable(
+    clips: list[ClipEntry], rm: RobotModel, on_skip: Callable[[str, BwmInputError], None] | None
+) -> tuple[list[ClipEntry], dict[str, str]]:
+    """The clips whose motion reads, and the problem of each one that does not."""
+    good, skipped = [], {}
+    for clip in clips:
+        try:
+            read_motion(clip.motion, rm.robot.joint_names)
+        except BwmInputError as exc:
+            skipped[clip.name] = f"{exc.problem}. Fix: {exc.fix}"
+            if on_skip is not None:
+                on_skip(clip.name, exc)
+            continue
+        good.append(clip)
+    return good, skipped
+
+
+def build_splits(
+    corpus: Corpus,
+    out: Path,
+    cfg: SplitCfg | None = None,
+    on_skip: Callable[[str, BwmInputError], None] | None = None,
+) -> dict[str, Corpus]:
+    """Write the four split manifests, the training manifest and `splits.json` under `out`.
+
+    A clip whose motion cannot be read is left out of every split (`on_skip` hears of it, and
+    `splits.json` lists it under "skipped"); the others go on.
+    """
     cfg = cfg or SplitCfg()
     rm = RobotModel.build(get_robot(corpus.robot))
-    clips = list(corpus.absolute().clips)
+    clips, skipped = _readable(list(corpus.absolute().clips), rm, on_skip)
     # Annotation gives every clip a terrain file, empty for flat ground: the label decides.
     flat = [c for c in clips if c.label in (None, "flat")]
     standard = _hold_out(flat, cfg) if flat else []
@@ -111,6 +139,7 @@ def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict
         },
         "train": "train/manifest.json",
         "seed": cfg.seed,
+        "skipped": skipped,
     }
     (out / "splits.json").write_text(json.dumps(meta, indent=1) + "\n")
     return splits

@@ -110,7 +110,8 @@ def validate_arrays(source: str, m: Motion) -> None:
                 f"{name} holds NaN or inf (first at frame {frame})",
                 "repair or drop those frames before importing",
             )
-    norms = np.linalg.norm(np.asarray(m.root_quat_w, dtype=np.float64), axis=-1)
+    with np.errstate(over="ignore"):  # a norm of 1e308s is inf: refused just below
+        norms = np.linalg.norm(np.asarray(m.root_quat_w, dtype=np.float64), axis=-1)
     worst = int(np.argmax(np.abs(norms - 1.0)))
     if abs(norms[worst] - 1.0) > UNIT_QUAT_TOLERANCE:
         raise BwmInputError(
