@@ -169,6 +169,8 @@ def serve(
     port: int = 8765,
     viewer_port: int | None = 8080,
     host: str = "127.0.0.1",
+    token: str | None = None,
+    viewer_host: str = "127.0.0.1",
     r_safe: float = R_SAFE,
     robot: str = "g1",
     duration_s: float | None = None,
@@ -184,7 +186,12 @@ def serve(
         checkpoint: A checkpoint written by `bwm train --policy bwm`.
         port: WebSocket port the command stream connects to.
         viewer_port: Web viewer port (None: no viewer).
-        host: Address both servers bind (loopback by default; a LAN address to accept a rig).
+        host: Address the command stream binds (loopback by default; a LAN address to accept
+            a rig needs a token).
+        token: Shared secret every client sends first (`{"type": "hello", "token": ...}`);
+            default: $BWM_SERVE_TOKEN. Required when `host` is not loopback.
+        viewer_host: Address the viewer binds. It has no token and its slider changes R_safe:
+            open it beyond loopback only on a network you trust.
         r_safe: Initial safety radius.
         robot: Robot the policy drives.
         duration_s: Stop after this many seconds (default: until Ctrl-C).
@@ -196,12 +203,18 @@ def serve(
         compile: Compile the step with torch.compile before the loop starts (about 25% less
             time per step on a CPU; the first compile takes 20-45 s).
     """
+    from bwm.deploy.guard import BIND_FIX, check_bind, resolve_token
     from bwm.deploy.loop import LiveLoop
     from bwm.deploy.sources import WebSocketSource
 
+    token = resolve_token(token)
+    try:
+        check_bind(host, token)  # before loading anything
+    except ValueError as exc:
+        raise BwmInputError("--host", str(exc), BIND_FIX) from None
     controller, plant = _setup(checkpoint, robot, r_safe, threads, compile)
     try:
-        source = WebSocketSource(plant.robot.num_joints, host=host, port=port)
+        source = WebSocketSource(plant.robot.num_joints, host=host, port=port, token=token)
     except OSError as exc:
         raise BwmInputError(
             f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
@@ -209,7 +222,8 @@ def serve(
     plant.set_pose(plant.stand_qpos())
     loop = LiveLoop(controller, source, plant, _loop_cfg(duration_s, lookahead_frames))
     _pin(cpu, rt_priority)
-    print(f"command stream: {source.url} (idle until frames arrive)")
-    _run(loop, viewer_port, host)
+    greeting = ", clients send the token first" if token else ""
+    print(f"command stream: {source.url} (idle until frames arrive{greeting})")
+    _run(loop, viewer_port, viewer_host)
     plant.close()
     return 0

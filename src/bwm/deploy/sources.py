@@ -16,6 +16,8 @@ hold timeout either way.
 
 Malformed or out-of-order messages are rejected and counted by reason, never raised: parsing
 runs in the server thread and nothing it receives can reach the loop except a valid `Frame`.
+Where the server may listen, the token a client must send first, and the rate, size and
+connection limits are in `bwm.deploy.guard`.
 """
 
 from __future__ import annotations
@@ -30,13 +32,9 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
+from bwm.deploy.guard import RateLimiter, StreamLimits, check_bind, hello_ok
 from bwm.motion.io import LAFAN_CSV_FPS
 from bwm.motion.motion import UNIT_QUAT_TOLERANCE, Motion
-
-MAX_MESSAGE_BYTES = 65536
-"""Largest WebSocket message accepted (a frame is about 1 KB of JSON)."""
-MAX_QUEUED_MESSAGES = 1024
-"""Valid messages kept between two polls; older ones are dropped (counted as overflow)."""
 
 
 class Frame(NamedTuple):
@@ -186,6 +184,9 @@ def parse_message(text: str | bytes, num_joints: int) -> tuple[str, object]:
       {"type": "frame", "seq": int, "root_pos": [3], "root_quat": [4 wxyz], "joint_pos": [J]}
       {"type": "switch"}                 a behaviour switch: the filter passes the next step
       {"type": "r_safe", "value": 2.5}   new safety radius (>= 0, or "inf"), next step on
+      {"type": "hello", ...}             a client's greeting (its token, `bwm.deploy.guard`)
+
+    Returns ("hello", None) for a greeting, which the caller ignores.
 
     Raises:
         Rejected: With a short reason ("binary", "json", "not_object", "type", "seq",
@@ -201,8 +202,8 @@ def parse_message(text: str | bytes, num_joints: int) -> tuple[str, object]:
     if not isinstance(msg, dict):
         raise Rejected("not_object")
     kind = msg.get("type")
-    if kind == "switch":
-        return "switch", None
+    if kind in ("switch", "hello"):
+        return kind, None
     if kind == "r_safe":
         return "r_safe", _r_safe(msg.get("value"))
     if kind != "frame":
@@ -223,27 +224,49 @@ class WebSocketSource:
 
     Frames must carry strictly increasing `seq`; a repeated or older one is rejected as
     "out_of_order". Frames are taken as 1 / control_hz apart: `seq` orders them, it does not
-    time them, and a gap in `seq` is not interpolated.
+    time them, and a gap in `seq` is not interpolated. The newest connection drives: a client
+    that connects replaces the previous one (closed, counted as "replaced") and starts its own
+    `seq`. Drops are counted by reason in `stats.rejected`: messages by the parse reasons,
+    "oversized", "rate_limited" and "overflow"; connections by "auth" (no or wrong token),
+    "too_many_connections" and "replaced".
     """
 
     can_see_ahead = False
 
-    def __init__(self, num_joints: int, host: str = "127.0.0.1", port: int = 8765) -> None:
+    def __init__(
+        self,
+        num_joints: int,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        token: str | None = None,
+        limits: StreamLimits | None = None,
+    ) -> None:
         """Start listening (port 0 picks a free port; see `.port`).
 
         Args:
             num_joints: Joint values each frame must carry.
-            host: Address to bind; loopback by default.
+            host: Address to bind; loopback by default (another one needs `token`).
             port: TCP port.
+            token: Shared secret every client must send first (None: no greeting needed).
+            limits: Message size, rate, queue and connection limits.
+
+        Raises:
+            ValueError: `host` is not loopback and no token is given.
         """
         from websockets.sync.server import serve
 
-        self.num_joints = num_joints
+        check_bind(host, token)
+        self.num_joints, self.token = num_joints, token
+        self.limits = limits or StreamLimits()
         self.stats = SourceStats()
         self._lock = threading.Lock()
-        self._queue: collections.deque = collections.deque(maxlen=MAX_QUEUED_MESSAGES)
+        self._queue: collections.deque = collections.deque(maxlen=self.limits.max_queued_messages)
         self._last_seq: int | None = None
-        self._server = serve(self._handle, host, port, max_size=MAX_MESSAGE_BYTES, compression=None)
+        self._open: list = []
+        self._active = None
+        self._server = serve(
+            self._handle, host, port, max_size=self.limits.max_message_bytes, compression=None
+        )
         self.host, self.port = host, self._server.socket.getsockname()[1]
         self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
         self._thread.start()
@@ -253,18 +276,74 @@ class WebSocketSource:
         """ws://host:port of the server."""
         return f"ws://{self.host}:{self.port}"
 
-    def _handle(self, conn) -> None:
+    def _drop(self, reason: str, count: int = 1) -> None:
+        with self._lock:
+            self.stats.rejected[reason] += count
+
+    def _admit(self, conn) -> bool:
+        """Count the connection; refuse it over the limit or without the token.
+
+        Connections still owing their token count towards the limit, so silent clients cannot
+        pile up server threads.
+        """
         from websockets.exceptions import WebSocketException
 
         with self._lock:
             self.stats.connections += 1
+            full = len(self._open) >= self.limits.max_connections
+            if not full:
+                self._open.append(conn)
+        if full:
+            self._drop("too_many_connections")
+            conn.close(1013, "too many connections")
+            return False
+        if self.token is not None:
+            try:
+                first = conn.recv(timeout=self.limits.hello_timeout_s)
+            except (TimeoutError, WebSocketException, OSError):  # silent, gone, too big
+                first = None
+            if not hello_ok(first, self.token):
+                self._drop("auth")
+                conn.close(1008, "send {type: hello, token} first")
+                return False
+        with self._lock:
+            previous, self._active = self._active, conn
+            self._last_seq = None  # each connection numbers its own frames
+        if previous is not None:
+            self._drop("replaced")
+            previous.close(1000, "replaced by a newer connection")
+        return True
+
+    def _handle(self, conn) -> None:
+        try:
+            if self._admit(conn):
+                self._serve(conn)
+        finally:
+            with self._lock:
+                if conn in self._open:
+                    self._open.remove(conn)
+                if self._active is conn:
+                    self._active = None
+
+    def _serve(self, conn) -> None:
+        from websockets.exceptions import ConnectionClosed, WebSocketException
+
+        limiter = RateLimiter(self.limits.rate_hz, self.limits.burst)
         try:
             for text in conn:
+                if conn is not self._active:
+                    break
+                if not limiter.allow():  # before parsing: a flood costs almost nothing
+                    self._drop("rate_limited")
+                    continue
                 self.receive(text)
-        except (WebSocketException, OSError):
+        except ConnectionClosed as exc:
             # A client that vanishes mid-message is the stream stopping, which the loop's
-            # hold timeout handles; it must not take the server thread down.
-            return
+            # hold timeout handles; an oversized message is closed by the protocol (1009).
+            if exc.sent is not None and exc.sent.code == 1009:
+                self._drop("oversized")
+        except (WebSocketException, OSError):
+            pass
 
     def receive(self, text: str | bytes) -> None:
         """Validate and queue one message (the server thread calls this; public for tests)."""
@@ -278,6 +357,8 @@ class WebSocketSource:
                     self._last_seq = seq
             except Rejected as exc:
                 self.stats.rejected[exc.reason] += 1
+                return
+            if kind == "hello":
                 return
             if len(self._queue) == self._queue.maxlen:
                 self.stats.rejected["overflow"] += 1
