@@ -87,3 +87,14 @@ def test_build_splits_leaves_out_the_bad_clips(files, tmp_path, capsys):
     }
     assert names == {"good0", "good1"}
     assert not (tmp_path / "M").exists()
+
+
+@pytest.mark.parametrize(
+    "text", [None, "", "{", "[]", '{"splits": {}}', '{"splits": {"standard": 3}}']
+)
+def test_a_bad_split_file_gives_one_clear_error(tmp_path, text, capsys):
+    if text is not None:
+        (tmp_path / "splits.json").write_text(text)
+    assert main(["eval", "missing.pt", "--split-dir", str(tmp_path), "--splits", "standard"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "splits.json" in err and "build-splits" in err

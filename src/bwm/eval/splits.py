@@ -147,5 +147,14 @@ def build_splits(
 
 def load_split(out: Path, name: str) -> tuple[Corpus, bool]:
     """A split written by `build_splits`: its corpus and whether it starts fallen."""
-    meta = json.loads((out / "splits.json").read_text())["splits"][name]
-    return load_corpus(out / meta["manifest"]), bool(meta["fallen_start"])
+    path = out / "splits.json"
+    try:
+        meta = json.loads(path.read_text())["splits"][name]
+        manifest, fallen = out / meta["manifest"], bool(meta["fallen_start"])
+    except FileNotFoundError:
+        raise BwmInputError(path, "no such file", "run `bwm eval build-splits` first") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise BwmInputError(
+            path, f"not a split file ({type(exc).__name__}: {exc})", "rerun `bwm eval build-splits`"
+        ) from None
+    return load_corpus(manifest), fallen
