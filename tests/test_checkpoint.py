@@ -231,3 +231,31 @@ def test_a_trained_checkpoint_runs_in_export_play_and_eval(tmp_path, g1, g1_mode
     ours = runner.policy.model.state_dict()
     assert all(torch.equal(ours[k], v) for k, v in policy.module.state_dict().items())
     assert "BWM" in policy.name and policy.controller is not None
+
+
+def _bwm_checkpoint(path, model_cfg, weights):
+    save_checkpoint(path, {"policy": weights, "train_cfg": TrainCfg(model=model_cfg)})
+
+
+def test_weights_that_do_not_fit_their_config_are_refused(tmp_path):
+    from tests.small_model import SMALL
+
+    from bwm.checkpoint import load_network
+    from bwm.model import BehaviorWorldModel
+
+    weights = {f"model.{k}": v for k, v in BehaviorWorldModel(SMALL).state_dict().items()}
+    _bwm_checkpoint(tmp_path / "ok.pt", SMALL, weights)
+    cfg, module = load_network(tmp_path / "ok.pt")
+    assert isinstance(module, BehaviorWorldModel) and cfg.model == SMALL
+    # A config naming a network of ~10^13 parameters: refused without building it.
+    huge = dataclasses.replace(SMALL, d_model=1 << 20, ffn_dim=1 << 22)
+    _bwm_checkpoint(tmp_path / "huge.pt", huge, weights)
+    with pytest.raises(BwmInputError, match="do not fit its config"):
+        load_network(tmp_path / "huge.pt")
+    key = next(iter(weights))
+    _bwm_checkpoint(tmp_path / "shape.pt", SMALL, {**weights, key: torch.zeros(3)})
+    with pytest.raises(BwmInputError, match=f"first difference: {key[len('model.') :]}"):
+        load_network(tmp_path / "shape.pt")
+    _bwm_checkpoint(tmp_path / "text.pt", SMALL, {**weights, key: "not a tensor"})
+    with pytest.raises(BwmInputError, match="not all named tensors"):
+        load_network(tmp_path / "text.pt")

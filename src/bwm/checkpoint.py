@@ -248,6 +248,23 @@ def _bad(path: Path, problem: str) -> BwmInputError:
     return BwmInputError(path, problem, "use a file written by `bwm train`")
 
 
+def _fits(path: Path, build, weights: dict) -> None:
+    """Refuse weights whose names or shapes differ from the network their config describes.
+
+    The network is first built on the meta device (no memory): a config naming absurd sizes
+    costs nothing, and the real one is built only for weights that fit it.
+    """
+    try:
+        with torch.device("meta"):
+            expected = {k: v.shape for k, v in build().state_dict().items()}
+    except (TypeError, ValueError, RuntimeError, AttributeError) as exc:
+        raise _bad(path, f"its network config cannot be built ({exc})") from None
+    got = {k: v.shape for k, v in weights.items()}
+    if got != expected:
+        diff = sorted(set(got) ^ set(expected)) or [k for k in got if got[k] != expected[k]]
+        raise _bad(path, f"its weights do not fit its config (first difference: {diff[0]})")
+
+
 def load_network(
     path: str | Path, device: str | torch.device = "cpu"
 ) -> tuple[Any, torch.nn.Module]:
@@ -266,21 +283,25 @@ def load_network(
     cfg, weights = ck["train_cfg"], ck["policy"]
     if not isinstance(weights, dict) or getattr(cfg, "policy", None) not in ("bwm", "mlp"):
         raise _bad(path, "its config or weights are malformed")
+    if not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in weights.items()):
+        raise _bad(path, "its weights are not all named tensors")
     m = cfg.model
     if cfg.policy == "mlp":
         critic = weights.get("critic.net.0.weight")
         if not isinstance(critic, torch.Tensor) or critic.ndim != 2:
             raise _bad(path, "has no critic weights")
         dims = (FRAME_DIM, m.state_dim, m.action_dim, critic.shape[1])
-        module = MLPTracker(*dims, cfg.mlp_hidden, m)
+
+        def build() -> torch.nn.Module:
+            return MLPTracker(*dims, cfg.mlp_hidden, m)
     else:
-        module = BehaviorWorldModel(m)
         prefix = "model."
         weights = {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
-    try:
-        module.load_state_dict(weights)
-    except RuntimeError as exc:
-        raise _bad(
-            path, f"its weights do not fit its config ({str(exc).splitlines()[0]})"
-        ) from None
+
+        def build() -> torch.nn.Module:
+            return BehaviorWorldModel(m)
+
+    _fits(path, build, weights)
+    module = build()
+    module.load_state_dict(weights)
     return cfg, module.to(device).eval()
