@@ -21,7 +21,7 @@ import importlib.resources
 import pickle
 import subprocess
 from pathlib import Path, PurePath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -29,6 +29,10 @@ import torch
 import bwm
 from bwm.atomic import atomic_write
 from bwm.errors import BwmInputError
+
+if TYPE_CHECKING:
+    from bwm.model import BehaviorWorldModel
+    from bwm.model.mlp import MLPTracker
 
 FORMAT_KEY = "__bwm_checkpoint__"
 """Payload key holding the format version (absent: not written by this format)."""
@@ -118,7 +122,7 @@ def allowed_class(name: str) -> type:
     return obj
 
 
-def _build(tag: str, cls: type, fields: dict) -> Any:
+def _build(tag: str, cls: Any, fields: dict) -> Any:
     if tag == "namedtuple":
         unknown = set(fields) - set(cls._fields)
     else:
@@ -267,7 +271,7 @@ def _fits(path: Path, build, weights: dict) -> None:
 
 def load_network(
     path: str | Path, device: str | torch.device = "cpu"
-) -> tuple[Any, torch.nn.Module]:
+) -> tuple[Any, BehaviorWorldModel | MLPTracker]:
     """The trained network of a `bwm train` checkpoint, ready to act: (train_cfg, module).
 
     `path` may be `pretrained` (the checkpoint shipped with bwm). The BWM comes back as its
@@ -292,13 +296,13 @@ def load_network(
             raise _bad(path, "has no critic weights")
         dims = (FRAME_DIM, m.state_dim, m.action_dim, critic.shape[1])
 
-        def build() -> torch.nn.Module:
+        def build() -> BehaviorWorldModel | MLPTracker:
             return MLPTracker(*dims, cfg.mlp_hidden, m)
     else:
         prefix = "model."
         weights = {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
 
-        def build() -> torch.nn.Module:
+        def build() -> BehaviorWorldModel | MLPTracker:
             return BehaviorWorldModel(m)
 
     _fits(path, build, weights)
