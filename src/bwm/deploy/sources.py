@@ -264,8 +264,14 @@ class WebSocketSource:
         self._last_seq: int | None = None
         self._open: list = []
         self._active = None
+        # A short close timeout: replacing an unresponsive client must not hold up the new one.
         self._server = serve(
-            self._handle, host, port, max_size=self.limits.max_message_bytes, compression=None
+            self._handle,
+            host,
+            port,
+            max_size=self.limits.max_message_bytes,
+            compression=None,
+            close_timeout=1.0,
         )
         self.host, self.port = host, self._server.socket.getsockname()[1]
         self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
