@@ -133,7 +133,7 @@ def _build(tag: str, cls: Any, fields: dict) -> Any:
         raise ValueError(f"{_class_name(cls)} has no field(s) {sorted(unknown)}")
     try:
         return cls(**fields)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, AttributeError, KeyError, IndexError) as exc:  # __post_init__
         raise ValueError(f"cannot rebuild {_class_name(cls)}: {exc}") from None
 
 
@@ -215,7 +215,7 @@ def load_checkpoint(
         raise BwmInputError(path, "not a bwm checkpoint", "use a file written by `bwm train`")
     try:
         payload = decode(raw)
-    except ValueError as exc:
+    except (ValueError, RecursionError) as exc:
         raise BwmInputError(
             path, f"holds data this bwm does not read ({exc})", "use a file written by `bwm train`"
         ) from None
