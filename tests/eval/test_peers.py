@@ -311,6 +311,36 @@ def test_released_networks_match_bwms_g1(g1):
         np.testing.assert_allclose(np.array(meta["kd"])[perm], g1.damping_nms_per_rad, rtol=1e-8)
     peer = HolosomaWbt(g1, 1)
     torch.testing.assert_close(peer.peer_scale, torch.tensor(g1.action_scale, dtype=torch.float32))
+    assert_same_kinematics(g1, peer.net.metadata["robot_urdf"])
+
+
+def assert_same_kinematics(g1, urdf: str) -> None:
+    """The URDF the tracker was trained on has bwm's forward kinematics (pelvis fixed)."""
+    import xml.etree.ElementTree as ET
+
+    import mujoco
+
+    from bwm.robots.model import RobotModel
+
+    tree = ET.fromstring(urdf)
+    for parent in tree.iter():  # meshes are not shipped; kinematics need none
+        for child in [c for c in parent if c.tag in ("visual", "collision")]:
+            parent.remove(child)
+    theirs = mujoco.MjModel.from_xml_string(ET.tostring(tree, encoding="unicode"))
+    ours = RobotModel.build(g1)
+    d_theirs, d_ours = mujoco.MjData(theirs), mujoco.MjData(ours.model)
+    links = [theirs.body(i).name for i in range(1, theirs.nbody)]
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        q = g1.default_joint_pos_rad + 0.5 * rng.standard_normal(J)
+        for k, name in enumerate(g1.joint_names):
+            d_theirs.qpos[theirs.joint(name).qposadr[0]] = q[k]
+        d_ours.qpos[:] = ours.qpos(np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), q[None])[0]
+        mujoco.mj_kinematics(theirs, d_theirs)
+        mujoco.mj_kinematics(ours.model, d_ours)
+        ids = ours.body_ids(tuple(links))
+        np.testing.assert_allclose(d_theirs.xpos[1:], d_ours.xpos[ids], atol=2e-6)
+        np.testing.assert_allclose(d_theirs.xmat[1:], d_ours.xmat[ids], atol=1e-5)
 
 
 def test_hold_makes_the_target_the_default_pose(g1):
