@@ -105,7 +105,10 @@ class HolosomaLoco:
         self._pending |= mask.cpu()
 
     def observation(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
-        """The walker's 100-d input (B, 100); advances the gait clock."""
+        """The walker's 100-d input (B, 100).
+
+        It advances the gait clock: `act` calls it once per step (call it instead, not as well).
+        """
         start = (self._pending | obs.episode_start.cpu()).clone()
         self._pending[:] = False
         self._phase = torch.where(start[:, None], torch.tensor([0.0, math.pi]), self._phase)

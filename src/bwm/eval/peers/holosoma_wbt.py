@@ -179,7 +179,11 @@ class HolosomaWbt:
         self._step = torch.where(start, 0.0, self._step)
 
     def observation(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
-        """The peer's 154-d input (B, 154); starts the clock of envs that begin an episode."""
+        """The peer's 154-d input (B, 154).
+
+        It advances the peer's memory (start headings, the one-step-old command): `act` calls it
+        once per step (call it instead, not as well).
+        """
         start = (self._pending | obs.episode_start.cpu()).clone()
         self._start(start, robot, ref)
         self._pending[:] = False
