@@ -114,10 +114,8 @@ def _extreme(rng, seed):
     arr = np.array(seed.fields[key], dtype=np.float64)
     idx = tuple(int(rng.integers(n)) for n in arr.shape)
     arr[idx] = value
-    # A finite extreme in a joint angle or position is a valid (absurd) number; the root
-    # quaternion's norm then fails. NaN and inf must be refused.
-    expect = "refuse" if not np.isfinite(value) else "either"
-    return f"extreme-{value:g}-{key}", {**seed.fields, key: arr}, expect
+    # NaN and inf, and 1e308 as an angle, a position or in a quaternion: all refused.
+    return f"extreme-{value:g}-{key}", {**seed.fields, key: arr}, "refuse"
 
 
 _BAD_FPS = [0.0, -30.0, 1e12, 1e-9, np.nan, np.inf, "30", np.array([30.0, 50.0]), np.array([])]

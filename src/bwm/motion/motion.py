@@ -17,6 +17,10 @@ UNIT_QUAT_TOLERANCE = 1e-3
 """Largest accepted deviation of a root quaternion's norm from 1 (larger is a bad file)."""
 FPS_RANGE_HZ = (1.0, 10_000.0)
 """Frame rates a clip may have (outside: a corrupt or mislabelled `fps`)."""
+MAX_ABS_JOINT_RAD = 100.0
+"""Largest joint angle magnitude accepted: no joint turns 16 times around (a corrupt value)."""
+MAX_ABS_POSITION_M = 1e4
+"""Largest root coordinate accepted, 10 km from the origin (beyond: a corrupt value)."""
 MAX_DURATION_S = 4 * 3600.0
 """Longest clip accepted; a longer one is a corrupt `fps` or frame count (and resampling it
 would exhaust memory)."""
@@ -109,6 +113,18 @@ def validate_arrays(source: str, m: Motion) -> None:
                 source,
                 f"{name} holds NaN or inf (first at frame {frame})",
                 "repair or drop those frames before importing",
+            )
+    for name, bound, unit in (
+        ("joint_pos", MAX_ABS_JOINT_RAD, "rad"),
+        ("root_pos_w", MAX_ABS_POSITION_M, "m"),
+    ):
+        big = np.abs(np.asarray(getattr(m, name), dtype=np.float64)) > bound
+        if big.any():
+            frame = int(np.argwhere(big)[0][0])
+            raise BwmInputError(
+                source,
+                f"{name} exceeds {bound:g} {unit} (first at frame {frame})",
+                "check the units and repair or drop those frames",
             )
     with np.errstate(over="ignore"):  # a norm of 1e308s is inf: refused just below
         norms = np.linalg.norm(np.asarray(m.root_quat_w, dtype=np.float64), axis=-1)
