@@ -33,6 +33,8 @@ def build_splits_cmd(
 ) -> int:
     """Write the Standard, Terrain, OOD and Fall manifests (and the training remainder).
 
+    An unreadable clip is reported and left out, the others are split (exit code 1).
+
     Args:
         corpus: Corpus manifest.
         out: Folder for the split manifests and the OOD clips.
@@ -42,10 +44,16 @@ def build_splits_cmd(
         physics: Physics profile the Fall bank is settled in (that of `bwm eval`).
         train_seed: Seed of the training run whose fallen bank the Fall bank must not share.
     """
+    skipped = []
+
+    def report(name: str, exc: BwmInputError) -> None:
+        skipped.append(name)
+        print(f"skipped {name}: {exc}")
+
     cfg = SplitCfg(
         seed=seed, standard_fraction=standard_fraction, terrain_fraction=terrain_fraction
     )
-    splits = build_splits(load_corpus(corpus), out, cfg)
+    splits = build_splits(load_corpus(corpus), out, cfg, on_skip=report)
     meta = read_meta(out)
     meta["fall_bank"] = es.fall_banks(es.physics(physics), seed, train_seed)
     write_meta(out, meta)
@@ -54,8 +62,11 @@ def build_splits_cmd(
     if meta["terrain_not_held_out"]:
         print(f"terrain labels with one clip, kept for training: {meta['terrain_not_held_out']}")
     print(f"Fall bank: stream {es.EVAL_BANK_STREAM}, shares no pose with training's (by qpos)")
-    print(f"wrote {out / 'splits.json'}")
-    return 0
+    print(
+        f"wrote {out / 'splits.json'}"
+        + (f" ({len(skipped)} unreadable clips left out)" if skipped else "")
+    )
+    return 1 if skipped else 0
 
 
 def _parse_splits(text: str) -> list[str]:

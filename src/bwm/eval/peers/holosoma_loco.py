@@ -21,17 +21,16 @@ import torch
 from torch import Tensor
 
 from bwm.eval.peers.base import (
-    ObservationLike,
-    TrackStateLike,
     from_bwm_action,
     joint_permutation,
     to_bwm_action,
 )
 from bwm.eval.peers.files import LOCO_PPO, peer_path
-from bwm.eval.peers.holosoma_wbt import concat_alphabetical, quat_yaw
+from bwm.eval.peers.holosoma_wbt import concat_alphabetical, mat_yaw, yaw_mat
 from bwm.eval.peers.runtime import BatchedOnnx
 from bwm.robots import Robot
-from bwm.tmath import mat_apply_inv, mat_down, quat_apply_inv, yaw_quat
+from bwm.state import Observation, TrackState
+from bwm.tmath import mat_apply_inv, mat_down
 
 LOCO_TERM_DIMS = {
     "actions": 29,
@@ -68,11 +67,11 @@ def advance_phase(
     return nxt, ~moving
 
 
-def velocity_command(ref: TrackStateLike) -> tuple[Tensor, Tensor]:
+def velocity_command(ref: TrackState) -> tuple[Tensor, Tensor]:
     """The reference root's (vx, vy) in its heading frame (B, 2) and yaw rate (B, 1)."""
     root = ref.root_index
-    heading = yaw_quat(quat_yaw(ref.body_quat_w[:, root]))
-    lin = quat_apply_inv(heading, ref.body_lin_vel_w[:, root])
+    heading = yaw_mat(mat_yaw(ref.body_mat_w[:, root]))
+    lin = mat_apply_inv(heading, ref.body_lin_vel_w[:, root])
     return lin[:, :2], ref.body_ang_vel_w[:, root, 2:3]
 
 
@@ -105,10 +104,11 @@ class HolosomaLoco:
         """Restart the gait clock of the environments in `mask` (B,) at their next call."""
         self._pending |= mask.cpu()
 
-    def observation(
-        self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike
-    ) -> Tensor:
-        """The walker's 100-d input (B, 100); advances the gait clock."""
+    def observation(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
+        """The walker's 100-d input (B, 100).
+
+        It advances the gait clock: `act` calls it once per step (call it instead, not as well).
+        """
         start = (self._pending | obs.episode_start.cpu()).clone()
         self._pending[:] = False
         self._phase = torch.where(start[:, None], torch.tensor([0.0, math.pi]), self._phase)
@@ -134,7 +134,7 @@ class HolosomaLoco:
         return concat_alphabetical({k: v.float().cpu() for k, v in terms.items()}, LOCO_TERM_DIMS)
 
     @torch.no_grad()
-    def act(self, obs: ObservationLike, robot: TrackStateLike, ref: TrackStateLike) -> Tensor:
+    def act(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The action (B, 29) in bwm's action space."""
         (raw,) = self.net.run(["action"], {"actor_obs": self.observation(obs, robot, ref).numpy()})
         a = torch.from_numpy(raw)[:, self.ours_from_theirs]
