@@ -130,6 +130,9 @@ def run_eval(
     `hold` is always among the rows. With `perturb` the Standard split is also played under
     random pelvis pushes (`cfg.push_seeds` per clip) and the falls are printed per policy.
     """
+    # The split folder first: a bad one is refused before any policy or worker is built.
+    split_meta = read_meta(split_dir)
+    corpora = {s: load_split(split_dir, s)[0] for s in {*splits, *(["standard"] * perturb)}}
     policies = [HOLD, *(p for p in policies if p != HOLD)]
     scene = es.physics(physics)
     make_env = es.env_factory(scene, cfg.seed)
@@ -140,22 +143,20 @@ def run_eval(
     results: dict[str, dict[str, list[dict]]] = {}
     pushed: dict[str, list[dict]] = {}
     names: dict[str, str] = {}
-    empty = [s for s in splits if not load_split(split_dir, s)[0].clips]
+    empty = [s for s in splits if not corpora[s].clips]
     for spec, make_policy in factories.items():
         per_split: dict[str, list[dict]] = {}
         for split in splits:
-            corpus, _ = load_split(split_dir, split)
-            if corpus.clips:
-                per_split[split] = evaluate(make_env, make_policy, corpus, split, cfg)
+            if corpora[split].clips:
+                per_split[split] = evaluate(make_env, make_policy, corpora[split], split, cfg)
         name = _unique(
             per_split[next(iter(per_split))][0]["policy"] if per_split else spec, results
         )
         names[spec] = name
         results[name] = per_split
         if perturb:
-            corpus, _ = load_split(split_dir, "standard")
-            pushed[name] = evaluate(make_env, make_policy, corpus, "standard", cfg, perturb=True)
-    split_meta = read_meta(split_dir)
+            standard = corpora["standard"]
+            pushed[name] = evaluate(make_env, make_policy, standard, "standard", cfg, perturb=True)
     print(table3(results, _notes(cfg, scene, split_meta, warnings, empty), paper_rows=True))
     if perturb:
         print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
