@@ -33,6 +33,8 @@ def build_splits_cmd(
 ) -> int:
     """Write the Standard, Terrain, OOD and Fall manifests (and the training remainder).
 
+    An unreadable clip is reported and left out, the others are split (exit code 1).
+
     Args:
         corpus: Corpus manifest.
         out: Folder for the split manifests and the OOD clips.
@@ -42,10 +44,16 @@ def build_splits_cmd(
         physics: Physics profile the Fall bank is settled in (that of `bwm eval`).
         train_seed: Seed of the training run whose fallen bank the Fall bank must not share.
     """
+    skipped = []
+
+    def report(name: str, exc: BwmInputError) -> None:
+        skipped.append(name)
+        print(f"skipped {name}: {exc}")
+
     cfg = SplitCfg(
         seed=seed, standard_fraction=standard_fraction, terrain_fraction=terrain_fraction
     )
-    splits = build_splits(load_corpus(corpus), out, cfg)
+    splits = build_splits(load_corpus(corpus), out, cfg, on_skip=report)
     meta = read_meta(out)
     meta["fall_bank"] = es.fall_banks(es.physics(physics), seed, train_seed)
     write_meta(out, meta)
@@ -54,8 +62,11 @@ def build_splits_cmd(
     if meta["terrain_not_held_out"]:
         print(f"terrain labels with one clip, kept for training: {meta['terrain_not_held_out']}")
     print(f"Fall bank: stream {es.EVAL_BANK_STREAM}, shares no pose with training's (by qpos)")
-    print(f"wrote {out / 'splits.json'}")
-    return 0
+    print(
+        f"wrote {out / 'splits.json'}"
+        + (f" ({len(skipped)} unreadable clips left out)" if skipped else "")
+    )
+    return 1 if skipped else 0
 
 
 def _parse_splits(text: str) -> list[str]:
@@ -66,7 +77,9 @@ def _parse_splits(text: str) -> list[str]:
     return names
 
 
-def _notes(cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str]) -> list[str]:
+def _notes(
+    cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str], empty: list[str]
+) -> list[str]:
     th = ", ".join(f"{k} {v}" for k, v in cfg.thresholds().items() if not k.startswith("push"))
     kept = split_meta.get("terrain_not_held_out") or []
     lines = [
@@ -78,6 +91,8 @@ def _notes(cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str])
     ]
     if kept:
         lines.append(f"Terrain labels not held out (one clip each, kept for training): {kept}.")
+    if empty:
+        lines.append(f"No clips in split(s) {empty} of this split folder: not evaluated.")
     return lines + [f"WARNING: {w}" for w in warnings]
 
 
@@ -115,6 +130,9 @@ def run_eval(
     `hold` is always among the rows. With `perturb` the Standard split is also played under
     random pelvis pushes (`cfg.push_seeds` per clip) and the falls are printed per policy.
     """
+    # The split folder first: a bad one is refused before any policy or worker is built.
+    split_meta = read_meta(split_dir)
+    corpora = {s: load_split(split_dir, s)[0] for s in {*splits, *(["standard"] * perturb)}}
     policies = [HOLD, *(p for p in policies if p != HOLD)]
     scene = es.physics(physics)
     make_env = es.env_factory(scene, cfg.seed)
@@ -125,22 +143,21 @@ def run_eval(
     results: dict[str, dict[str, list[dict]]] = {}
     pushed: dict[str, list[dict]] = {}
     names: dict[str, str] = {}
+    empty = [s for s in splits if not corpora[s].clips]
     for spec, make_policy in factories.items():
         per_split: dict[str, list[dict]] = {}
         for split in splits:
-            corpus, _ = load_split(split_dir, split)
-            if corpus.clips:
-                per_split[split] = evaluate(make_env, make_policy, corpus, split, cfg)
+            if corpora[split].clips:
+                per_split[split] = evaluate(make_env, make_policy, corpora[split], split, cfg)
         name = _unique(
             per_split[next(iter(per_split))][0]["policy"] if per_split else spec, results
         )
         names[spec] = name
         results[name] = per_split
         if perturb:
-            corpus, _ = load_split(split_dir, "standard")
-            pushed[name] = evaluate(make_env, make_policy, corpus, "standard", cfg, perturb=True)
-    split_meta = read_meta(split_dir)
-    print(table3(results, _notes(cfg, scene, split_meta, warnings), paper_rows=True))
+            standard = corpora["standard"]
+            pushed[name] = evaluate(make_env, make_policy, standard, "standard", cfg, perturb=True)
+    print(table3(results, _notes(cfg, scene, split_meta, warnings, empty), paper_rows=True))
     if perturb:
         print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
         print(perturb_table(pushed))

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bwm.checkpoint import load_network
 from bwm.errors import BwmInputError
 from bwm.eval.peers import get_peer, is_peer_name
 from bwm.eval.policy import HOLD, PeerActor, load_eval_policy
@@ -70,13 +71,19 @@ def make_policy(spec: str, r_safe: float, num_envs: int):
 
 
 def policy_factory(spec: str, r_safe: float):
-    """A picklable num_envs -> policy; checks up front that the policy exists."""
-    if not is_peer(spec) and not Path(spec).is_file():
-        raise BwmInputError(
-            spec,
-            "neither `hold`, a peer tracker nor a checkpoint file",
-            "give `hold`, a peer name (after `bwm data peers`) or a `bwm train` checkpoint",
-        )
+    """A picklable num_envs -> policy.
+
+    A bad policy is refused here, in one clear error, before any worker starts: an unknown name,
+    or a checkpoint `bwm.checkpoint.load_network` cannot read.
+    """
+    if not is_peer(spec):
+        if not Path(spec).is_file():
+            raise BwmInputError(
+                spec,
+                "neither `hold`, a peer tracker nor a checkpoint file",
+                "give `hold`, a peer name (after `bwm data peers`) or a `bwm train` checkpoint",
+            )
+        load_network(spec)
     return partial(make_policy, spec, r_safe)
 
 

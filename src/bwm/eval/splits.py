@@ -17,6 +17,7 @@ which terrain labels could not be held out.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -99,11 +100,37 @@ def _ood_clips(standard: list[ClipEntry], out: Path, cfg: SplitCfg, rm: RobotMod
     return clips
 
 
-def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict[str, Corpus]:
-    """Write the four split manifests, the training manifest and `splits.json` under `out`."""
+def _readable(
+    clips: list[ClipEntry], rm: RobotModel, on_skip: Callable[[str, BwmInputError], None] | None
+) -> tuple[list[ClipEntry], dict[str, str]]:
+    """The clips whose motion reads, and the problem of each one that does not."""
+    good, skipped = [], {}
+    for clip in clips:
+        try:
+            read_motion(clip.motion, rm.robot.joint_names)
+        except BwmInputError as exc:
+            skipped[clip.name] = f"{exc.problem}. Fix: {exc.fix}"
+            if on_skip is not None:
+                on_skip(clip.name, exc)
+            continue
+        good.append(clip)
+    return good, skipped
+
+
+def build_splits(
+    corpus: Corpus,
+    out: Path,
+    cfg: SplitCfg | None = None,
+    on_skip: Callable[[str, BwmInputError], None] | None = None,
+) -> dict[str, Corpus]:
+    """Write the four split manifests, the training manifest and `splits.json` under `out`.
+
+    A clip whose motion cannot be read is left out of every split (`on_skip` hears of it, and
+    `splits.json` lists it under "skipped"); the others go on.
+    """
     cfg = cfg or SplitCfg()
     rm = RobotModel.build(get_robot(corpus.robot))
-    clips = list(corpus.absolute().clips)
+    clips, skipped = _readable(list(corpus.absolute().clips), rm, on_skip)
     # Annotation gives every clip a terrain file, empty for flat ground: the label decides.
     flat = [c for c in clips if c.label in (None, "flat")]
     gen = np.random.default_rng(cfg.seed)
@@ -144,6 +171,7 @@ def build_splits(corpus: Corpus, out: Path, cfg: SplitCfg | None = None) -> dict
         "train": "train/manifest.json",
         "seed": cfg.seed,
         "terrain_not_held_out": not_held,
+        "skipped": skipped,
     }
     write_meta(out, meta)
     return splits
@@ -157,12 +185,29 @@ def write_meta(out: Path, meta: dict) -> None:
 def read_meta(out: Path) -> dict:
     """`splits.json` of a split folder, or one clear error."""
     path = out / "splits.json"
-    if not path.is_file():
-        raise BwmInputError(path, "no splits.json", "write the splits with `bwm eval build-splits`")
-    return json.loads(path.read_text())
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise BwmInputError(path, "no such file", "run `bwm eval build-splits` first") from None
+    except ValueError as exc:
+        raise BwmInputError(
+            path, f"not a split file ({exc})", "rerun `bwm eval build-splits`"
+        ) from None
+    if not isinstance(meta, dict):
+        raise BwmInputError(path, "not a split file", "rerun `bwm eval build-splits`")
+    return meta
 
 
 def load_split(out: Path, name: str) -> tuple[Corpus, bool]:
     """A split written by `build_splits`: its corpus and whether it starts fallen."""
-    meta = read_meta(out)["splits"][name]
-    return load_corpus(out / meta["manifest"]), bool(meta["fallen_start"])
+    path = out / "splits.json"
+    try:
+        meta = json.loads(path.read_text())["splits"][name]
+        manifest, fallen = out / meta["manifest"], bool(meta["fallen_start"])
+    except FileNotFoundError:
+        raise BwmInputError(path, "no such file", "run `bwm eval build-splits` first") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise BwmInputError(
+            path, f"not a split file ({type(exc).__name__}: {exc})", "rerun `bwm eval build-splits`"
+        ) from None
+    return load_corpus(manifest), fallen
