@@ -1,0 +1,73 @@
+"""Rejection of bad human frames, before they reach the IK.
+
+A rejected frame is never retargeted: the retargeter holds its previous output and counts the
+reason, offline and live alike. The kinds:
+
+- `missing_joint`: a keypoint the retargeter needs is absent (NaN), e.g. an occluded marker;
+- `non_finite`: a coordinate is infinite;
+- `teleport`: a keypoint moved faster than `FrameChecks.max_speed_m_s` since the last accepted
+  frame (a tracking swap or a recentred capture);
+- `bone_length`: a limb is longer or shorter than on the first accepted frame by more than
+  `FrameChecks.bone_tolerance` (a mislabelled joint).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bwm.retarget.config import FrameChecks
+from bwm.retarget.skeleton import ALL_KEYPOINTS, KEYPOINTS
+
+REJECT_REASONS = ("missing_joint", "non_finite", "teleport", "bone_length")
+"""Every reason a human frame can be rejected for."""
+
+_LIMBS = tuple(
+    (f"{s}_{a}", f"{s}_{b}")
+    for s in ("left", "right")
+    for a, b in (("hip", "knee"), ("knee", "ankle"), ("shoulder", "elbow"), ("elbow", "wrist"))
+)
+_REQUIRED = np.array([ALL_KEYPOINTS.index(k) for k in KEYPOINTS])
+_LIMB_IDX = np.array([[ALL_KEYPOINTS.index(a), ALL_KEYPOINTS.index(b)] for a, b in _LIMBS])
+
+
+def limb_lengths(kp: np.ndarray) -> np.ndarray:
+    """Lengths of the eight limb segments, (..., K, 3) -> (..., 8)."""
+    return np.linalg.norm(kp[..., _LIMB_IDX[:, 0], :] - kp[..., _LIMB_IDX[:, 1], :], axis=-1)
+
+
+class FrameChecker:
+    """Stateful checks of a human keypoint stream (remembers the last accepted frame)."""
+
+    def __init__(self, checks: FrameChecks) -> None:
+        self.checks = checks
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (the next frame is judged on its own)."""
+        self._last: np.ndarray | None = None
+        self._last_t = 0.0
+        self._limbs: np.ndarray | None = None
+
+    def check(self, kp_w: np.ndarray, t_s: float) -> str | None:
+        """The reason to reject keypoints (K, 3) at time `t_s`, or None to accept them.
+
+        Accepting updates the state; rejecting leaves it as it was.
+        """
+        req = kp_w[_REQUIRED]
+        if np.isnan(req).any():
+            return "missing_joint"
+        if not np.isfinite(req).all():
+            return "non_finite"
+        limbs = limb_lengths(kp_w)
+        if self._last is not None:
+            dt = max(t_s - self._last_t, 1e-6)
+            step = np.linalg.norm(req - self._last, axis=-1).max()
+            if step > self.checks.max_speed_m_s * dt:
+                return "teleport"
+            ratio = limbs / np.maximum(self._limbs, 1e-6)
+            if np.abs(ratio - 1.0).max() > self.checks.bone_tolerance:
+                return "bone_length"
+        else:
+            self._limbs = limbs
+        self._last, self._last_t = req.copy(), t_s
+        return None

@@ -1,0 +1,118 @@
+"""Orientations of the pelvis, torso, feet and hands from keypoint positions alone.
+
+Joint-position captures carry no bone rotations, so each oriented link gets a frame built
+from three or more of its keypoints (its "triad"). The same functions run on the robot's own
+keypoint points at its zero pose, which gives a fixed calibration rotation per link
+(`calibration`): target = triad(human) @ calibration. A human in the robot's zero pose
+therefore asks for exactly the robot's zero-pose link orientations, whatever the two
+skeletons' proportions.
+
+All functions are batched: keypoints (..., K, 3) in `ALL_KEYPOINTS` order, rotations
+(..., 3, 3) with the frame's axes as columns.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bwm.retarget.skeleton import ALL_KEYPOINTS
+
+ORIENTED_LINKS: dict[str, str] = {
+    "pelvis": "pelvis",
+    "torso": "torso_link",
+    "left_foot": "left_ankle_roll_link",
+    "right_foot": "right_ankle_roll_link",
+    "left_hand": "left_wrist_yaw_link",
+    "right_hand": "right_wrist_yaw_link",
+}
+"""Oriented target -> the G1 body whose orientation it sets."""
+
+_K = {name: i for i, name in enumerate(ALL_KEYPOINTS)}
+_EPS = 1e-9
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (np.cross costs ~10x more on the small arrays used here)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.sqrt(np.sum(v * v, axis=-1, keepdims=True)), _EPS)
+
+
+def frame_from_y_z(y_hint: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
+    """Rotation whose y axis is `y_hint` and whose z axis is `z_hint` made orthogonal to it.
+
+    Args:
+        y_hint: (..., 3), need not be unit.
+        z_hint: (..., 3), not parallel to `y_hint`.
+
+    Returns:
+        (..., 3, 3) rotation matrices, columns x, y, z.
+    """
+    y = _unit(y_hint)
+    z = _unit(z_hint - np.sum(z_hint * y, -1, keepdims=True) * y)
+    return np.stack([_cross(y, z), y, z], axis=-1)
+
+
+def frame_from_x_z(x_hint: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
+    """Rotation whose x axis is `x_hint` and whose z axis is `z_hint` made orthogonal to it."""
+    x = _unit(x_hint)
+    z = _unit(z_hint - np.sum(z_hint * x, -1, keepdims=True) * x)
+    return np.stack([x, _cross(z, x), z], axis=-1)
+
+
+def _p(kp: np.ndarray, name: str) -> np.ndarray:
+    return kp[..., _K[name], :]
+
+
+def triads(kp: np.ndarray) -> dict[str, np.ndarray]:
+    """Frames of the oriented targets from keypoints (..., K, 3); hands need the knuckles.
+
+    - pelvis: y from right to left hip, z towards the spine;
+    - torso: y from right to left shoulder, z from spine to neck;
+    - feet: x from ankle to toe, z as close to world up as that allows (no roll);
+    - hands: x from wrist to the knuckles' middle, z from little finger to index knuckle.
+    """
+    out = {
+        "pelvis": frame_from_y_z(
+            _p(kp, "left_hip") - _p(kp, "right_hip"), _p(kp, "spine") - _p(kp, "pelvis")
+        ),
+        "torso": frame_from_y_z(
+            _p(kp, "left_shoulder") - _p(kp, "right_shoulder"), _p(kp, "neck") - _p(kp, "spine")
+        ),
+    }
+    up = np.broadcast_to(_UP, kp.shape[:-2] + (3,))
+    for side in ("left", "right"):
+        out[f"{side}_foot"] = frame_from_x_z(_p(kp, f"{side}_toe") - _p(kp, f"{side}_ankle"), up)
+        index, pinky = _p(kp, f"{side}_index"), _p(kp, f"{side}_pinky")
+        out[f"{side}_hand"] = frame_from_x_z(
+            0.5 * (index + pinky) - _p(kp, f"{side}_wrist"), index - pinky
+        )
+    return out
+
+
+def flatten(rot: np.ndarray) -> np.ndarray:
+    """Keep only the heading of `rot` (..., 3, 3): the yaw rotation of its x axis."""
+    return frame_from_x_z(rot[..., :, 0] * np.array([1.0, 1.0, 0.0]) + [_EPS, 0.0, 0.0], _UP)
+
+
+def calibration(robot_kp: np.ndarray, link_rot: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-target rotation C with triad(robot keypoints) @ C == the link's rotation.
+
+    Args:
+        robot_kp: The robot's keypoint points at one pose, (K, 3).
+        link_rot: Link rotations at that pose, target name -> (3, 3).
+    """
+    tri = triads(robot_kp)
+    return {name: tri[name].T @ link_rot[name] for name in ORIENTED_LINKS}
+
+
+def scale_keypoints(kp_w: np.ndarray, scale: float) -> np.ndarray:
+    """Human keypoints scaled about the world origin (the floor stays at z = 0)."""
+    return kp_w * scale

@@ -1,0 +1,79 @@
+"""Stacked IK tasks: all keypoint positions in one mink task, all link orientations in another.
+
+mink's `FrameTask` handles one frame per task with its own Python overhead (an SE3 per
+target, a Jacobian call, a residual); with 21 targets that overhead dominates a frame. These
+two tasks compute the same least-squares residuals for every target at once: per-point
+weighted position errors with MuJoCo site Jacobians, and world-frame rotation errors (the
+rotation vector of R R_target^T) with body rotational Jacobians. Per-target costs can change
+every frame (a locked foot, a hand without fingers) without rebuilding anything.
+"""
+
+from __future__ import annotations
+
+import mink
+import mujoco
+import numpy as np
+
+
+def rotation_vector(rot: np.ndarray) -> np.ndarray:
+    """Axis times angle of rotation matrices (N, 3, 3) -> (N, 3), angles in [0, pi)."""
+    trace = np.trace(rot, axis1=-2, axis2=-1)
+    angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
+    skew = np.stack(
+        [rot[:, 2, 1] - rot[:, 1, 2], rot[:, 0, 2] - rot[:, 2, 0], rot[:, 1, 0] - rot[:, 0, 1]], -1
+    )
+    sin = np.sin(angle)
+    # angle / (2 sin angle) -> 1/2 as angle -> 0; near pi the axis is ill-defined (held at pi-).
+    factor = np.where(sin > 1e-6, angle / np.maximum(2.0 * sin, 1e-12), 0.5)
+    return skew * factor[:, None]
+
+
+class PointsTask(mink.Task):
+    """Sites follow target points: residual cost_i * (x_i - target_i), metres."""
+
+    def __init__(self, model: mujoco.MjModel, site_ids: np.ndarray, costs: np.ndarray) -> None:
+        self.model, self.site_ids = model, np.asarray(site_ids, dtype=np.int64)
+        self.targets_w = np.zeros((len(self.site_ids), 3))
+        super().__init__(cost=np.repeat(np.asarray(costs, dtype=np.float64), 3), gain=1.0)
+        self._jac = np.zeros((3 * len(self.site_ids), model.nv))
+
+    def set_costs(self, costs: np.ndarray) -> None:
+        """Per-site costs (N,)."""
+        self.cost = np.repeat(np.asarray(costs, dtype=np.float64), 3)
+
+    def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
+        """Stacked position errors (3N,)."""
+        return (configuration.data.site_xpos[self.site_ids] - self.targets_w).reshape(-1)
+
+    def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
+        """Stacked translational site Jacobians (3N, nv)."""
+        for i, sid in enumerate(self.site_ids):
+            mujoco.mj_jacSite(self.model, configuration.data, self._jac[3 * i : 3 * i + 3],
+                              None, int(sid))  # fmt: skip
+        return self._jac
+
+
+class OrientationsTask(mink.Task):
+    """Bodies follow target orientations: residual cost_i * rotvec(R_i R_target_i^T), radians."""
+
+    def __init__(self, model: mujoco.MjModel, body_ids: np.ndarray, costs: np.ndarray) -> None:
+        self.model, self.body_ids = model, np.asarray(body_ids, dtype=np.int64)
+        self.targets_w = np.tile(np.eye(3), (len(self.body_ids), 1, 1))
+        super().__init__(cost=np.repeat(np.asarray(costs, dtype=np.float64), 3), gain=1.0)
+        self._jac = np.zeros((3 * len(self.body_ids), model.nv))
+
+    def set_costs(self, costs: np.ndarray) -> None:
+        """Per-body costs (N,)."""
+        self.cost = np.repeat(np.asarray(costs, dtype=np.float64), 3)
+
+    def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
+        """Stacked world-frame rotation errors (3N,)."""
+        rot = configuration.data.xmat[self.body_ids].reshape(-1, 3, 3)
+        return rotation_vector(rot @ np.swapaxes(self.targets_w, -1, -2)).reshape(-1)
+
+    def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
+        """Stacked rotational body Jacobians in the world frame (3N, nv)."""
+        for i, bid in enumerate(self.body_ids):
+            mujoco.mj_jacBody(self.model, configuration.data, None,
+                              self._jac[3 * i : 3 * i + 3], int(bid))  # fmt: skip
+        return self._jac
