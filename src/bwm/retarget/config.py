@@ -78,14 +78,18 @@ class TaskWeights:
 
     pelvis_position: float = 10.0
     """Pelvis position (the root: sets where the robot is)."""
-    pelvis_orientation: float = 3.0
-    """Pelvis orientation from the hips and the spine."""
+    pelvis_orientation: float = 1.0
+    """Pelvis orientation from the hips and the pelvis joint."""
     torso_orientation: float = 2.0
     """Torso orientation from the shoulders, spine and neck."""
     foot_position: float = 10.0
     """Ankle centre position; doubled while the foot is locked in contact."""
-    foot_orientation: float = 2.0
-    """Foot orientation from ankle and toe (flat while in contact)."""
+    foot_orientation: float = 0.0
+    """Foot orientation from ankle and toe in the air. Off by default: the two points give no
+    roll, and pulling the foot to zero roll twists the whole leg (hip yaw to its limit) when
+    the ankle's +-15 deg of roll cannot follow; the toe position already sets pitch and yaw."""
+    foot_orientation_contact: float = 3.0
+    """Foot orientation while locked in contact (flat, with the heading it landed with)."""
     toe_position: float = 1.0
     """Toe position (mostly sets the foot's yaw)."""
     hand_position: float = 6.0
@@ -111,12 +115,13 @@ class TaskWeights:
 class ContactConfig:
     """Causal foot-contact detection on the scaled human and the foot lock it triggers."""
 
-    height_above_lowest_m: float = 0.03
-    """A foot touches when its toe or ankle is within this of the lowest height seen so far."""
-    max_speed_m_s: float = 0.35
-    """... and its toe moves slower than this horizontally (scaled human, frame to frame)."""
+    height_above_lowest_m: float = 0.02
+    """A foot touches when its ankle is within this of the lowest height it has had so far;
+    it is released above 1.5 times this (hysteresis)."""
+    max_speed_m_s: float = 0.3
+    """... and its ankle moves slower than this horizontally (scaled human, frame to frame)."""
     release_speed_m_s: float = 0.6
-    """A locked foot is released when its toe moves faster than this (hysteresis)."""
+    """A locked foot is released when its ankle moves faster than this (hysteresis)."""
 
     def __post_init__(self) -> None:
         if self.height_above_lowest_m <= 0 or self.max_speed_m_s <= 0:

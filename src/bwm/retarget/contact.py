@@ -1,9 +1,10 @@
 """Causal foot-contact detection on the scaled human, and the lock that stops a foot sliding.
 
-A foot is in contact when its toe or ankle is near the lowest height that foot has reached so
-far and its toe moves slowly. While in contact the foot's targets are frozen where contact
+A foot is in contact when its ankle is near the lowest height that ankle has reached so far
+and moves slowly: the heel is down. (A toe on the floor is not enough: during push-off the
+toe stays down while the heel rises, and a lock then would hold the foot flat.) While in contact the foot's targets are frozen where contact
 began, flat on the floor with the heading it had then; a locked foot is released when the toe
-speeds up past the release speed or lifts. Everything uses the current and past frames only.
+speeds up past the release speed or the heel lifts. Everything uses the current and past frames only.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ class FootLock:
         """Forget the stream."""
         self.locked = np.zeros(2, dtype=bool)
         self.lowest_z = np.full(2, np.inf)
-        self._prev_toe: np.ndarray | None = None
+        self._prev: np.ndarray | None = None
 
     def update(self, toe_w: np.ndarray, ankle_w: np.ndarray, dt_s: float) -> np.ndarray:
         """Update with the scaled toes and ankles (2, 3) (left, right); return which just locked.
@@ -35,16 +36,15 @@ class FootLock:
             (2,) bool: feet whose lock started on this frame (the caller stores the anchor).
         """
         c = self.config
-        low = np.minimum(toe_w[:, 2], ankle_w[:, 2])
-        self.lowest_z = np.minimum(self.lowest_z, low)
-        if self._prev_toe is None:
+        self.lowest_z = np.minimum(self.lowest_z, ankle_w[:, 2])
+        if self._prev is None:
             speed = np.zeros(2)
         else:
-            speed = np.linalg.norm(toe_w[:, :2] - self._prev_toe[:, :2], axis=-1) / max(dt_s, 1e-6)
-        self._prev_toe = toe_w.copy()
-        height = low - self.lowest_z
+            speed = np.linalg.norm(ankle_w[:, :2] - self._prev[:, :2], axis=-1) / max(dt_s, 1e-6)
+        self._prev = ankle_w.copy()
+        height = ankle_w[:, 2] - self.lowest_z
         touch = (height < c.height_above_lowest_m) & (speed < c.max_speed_m_s)
-        release = (speed > c.release_speed_m_s) | (height > 2.0 * c.height_above_lowest_m)
+        release = (speed > c.release_speed_m_s) | (height > 1.5 * c.height_above_lowest_m)
         started = touch & ~self.locked
         self.locked = (self.locked & ~release) | touch
         return started

@@ -259,8 +259,11 @@ class Retargeter:
             self._initialise(kp)
         n = self.config.iterations if self._started else self.config.first_frame_iterations
         self._started = True
+        # The iterations share the frame period, so joint speeds stay under the motors' limits
+        # over the frame, not per iteration.
+        dt_iter = dt_s / n
         for _ in range(n):
-            self.conf.integrate_inplace(self._solve(dt_s), dt_s)
+            self.conf.integrate_inplace(self._solve(dt_iter), dt_iter)
         return RetargetStep(self.qpos, None, self.feet.locked.copy())
 
     def _solve(self, dt_s: float) -> np.ndarray:
@@ -302,9 +305,27 @@ class Retargeter:
                 points[self._toe_rows[i]] = anchor + heading @ self._flat_toe_offset[SIDES[i]]
                 rots[self._foot_rows[i]] = heading
                 pos_cost[self._ankle_rows[i]] *= 2.0
+                rot_cost[self._foot_rows[i]] = self.config.weights.foot_orientation_contact
         if np.isnan(kp[[_K[k] for k in HAND_KEYPOINTS]]).any():
             rot_cost[self._hand_rows] = 0.0
         self.points.targets_w = points
         self.points.set_costs(pos_cost)
         self.orientations.targets_w = np.where(np.isfinite(rots), rots, np.eye(3))
         self.orientations.set_costs(rot_cost)
+
+
+def robot_keypoints(rm: RobotModel, qpos: np.ndarray) -> np.ndarray:
+    """The robot's own keypoint points for poses (T, nq) of `build_retarget_model`'s model.
+
+    Returns:
+        (T, len(ALL_KEYPOINTS), 3): what a capture of the robot itself would give the
+        retargeter (a robot "performer" of height `RetargetConfig.robot_height_m`).
+    """
+    data = mujoco.MjData(rm.model)
+    ids = [rm.model.site(_site(k)).id for k in ALL_KEYPOINTS]
+    out = np.empty((len(qpos), len(ids), 3))
+    for t, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(rm.model, data)
+        out[t] = data.site_xpos[ids]
+    return out

@@ -74,14 +74,16 @@ def _p(kp: np.ndarray, name: str) -> np.ndarray:
 def triads(kp: np.ndarray) -> dict[str, np.ndarray]:
     """Frames of the oriented targets from keypoints (..., K, 3); hands need the knuckles.
 
-    - pelvis: y from right to left hip, z towards the spine;
+    - pelvis: y from right to left hip, z from the hips' midpoint to the pelvis joint (all
+      three on the pelvis bone of a human and on the G1's pelvis link: no waist in between);
     - torso: y from right to left shoulder, z from spine to neck;
     - feet: x from ankle to toe, z as close to world up as that allows (no roll);
     - hands: x from wrist to the knuckles' middle, z from little finger to index knuckle.
     """
     out = {
         "pelvis": frame_from_y_z(
-            _p(kp, "left_hip") - _p(kp, "right_hip"), _p(kp, "spine") - _p(kp, "pelvis")
+            _p(kp, "left_hip") - _p(kp, "right_hip"),
+            _p(kp, "pelvis") - 0.5 * (_p(kp, "left_hip") + _p(kp, "right_hip")),
         ),
         "torso": frame_from_y_z(
             _p(kp, "left_shoulder") - _p(kp, "right_shoulder"), _p(kp, "neck") - _p(kp, "spine")
