@@ -41,6 +41,7 @@ register_command("play", "bwm.cli.play", "play", "Run the policy live at 50 Hz o
 register_command("serve", "bwm.cli.play", "serve", "Drive the policy from a WebSocket stream.")
 register_command("motion import", "bwm.cli.motion", "import_", "Import motion files into a corpus.")
 register_command("annotate", "bwm.cli.annotate", "annotate", "Annotate clips with terrain boxes.")
+register_command("retarget", "bwm.cli.retarget", "retarget", "Retarget human motion to the G1.")
 
 
 def _usage() -> str:
