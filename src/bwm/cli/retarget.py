@@ -39,7 +39,12 @@ def retarget(
     if height_m is not None and not 0.5 < height_m < 2.5:
         raise BwmInputError(None, f"--height-m {height_m}", "give the height in metres")
     results = retarget_files(
-        list(inputs), out, default_config(), height_m=height_m, fps=fps, workers=workers,
+        list(inputs),
+        out,
+        default_config(),
+        height_m=height_m,
+        fps=fps,
+        workers=workers,
         progress=progress,
     )
     failed = 0
@@ -49,8 +54,12 @@ def retarget(
             print(f"skipped {r.error}")
             continue
         note = f" ({'; '.join(r.findings)})" if r.findings else ""
-        print(f"{r.path} -> {r.clip.motion}: {r.clip.num_frames} frames, height "
-              f"{r.height_m:.2f} m ({r.height_from}){note}")  # fmt: skip
-    print(f"{len(results) - failed} of {len(results)} retargeted into {out / 'manifest.json'}; "
-          f"findings in {out / REPORT_NAME}")  # fmt: skip
+        print(
+            f"{r.path} -> {r.clip.motion}: {r.clip.num_frames} frames, height "
+            f"{r.height_m:.2f} m ({r.height_from}){note}"
+        )
+    print(
+        f"{len(results) - failed} of {len(results)} retargeted into {out / 'manifest.json'}; "
+        f"findings in {out / REPORT_NAME}"
+    )
     return 1 if failed else 0

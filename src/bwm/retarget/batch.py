@@ -80,7 +80,8 @@ def retarget_file(
     except BwmInputError as exc:
         return FileResult(str(path), error=str(exc))
     except Exception as exc:  # one broken file must not stop the others
-        return FileResult(str(path), error=f"{path}: retargeting failed ({type(exc).__name__}: {exc})")
+        problem = f"{type(exc).__name__}: {exc}"
+        return FileResult(str(path), error=f"{path}: retargeting failed ({problem})")
     lines = report.lines() + findings(rm, motion, forward_kinematics(rm, motion)).lines()
     clip = ClipEntry(
         name=motion.name,
@@ -152,9 +153,7 @@ def retarget_files(
 def _save(out_dir: Path, results: list[FileResult]) -> None:
     manifest = out_dir / "manifest.json"
     corpus = (
-        load_corpus(manifest)
-        if manifest.is_file()
-        else Corpus(root=out_dir, robot="g1", clips=())
+        load_corpus(manifest) if manifest.is_file() else Corpus(root=out_dir, robot="g1", clips=())
     )
     for r in results:
         if r.clip is not None:

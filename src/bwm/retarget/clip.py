@@ -58,8 +58,11 @@ def retarget_human(
         rows.append(step.qpos)
         locked.append(step.locked)
     if len(rows) < 2:
-        raise BwmInputError(human.name, f"only {len(rows)} usable frames",
-                            f"fix the capture (rejected: {dict(reasons)})")  # fmt: skip
+        raise BwmInputError(
+            human.name,
+            f"only {len(rows)} usable frames",
+            f"fix the capture (rejected: {dict(reasons)})",
+        )
     qpos = np.array(rows)
     rm = rt.rm
     motion = Motion(

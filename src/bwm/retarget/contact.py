@@ -2,9 +2,10 @@
 
 A foot is in contact when its ankle is near the lowest height that ankle has reached so far
 and moves slowly: the heel is down. (A toe on the floor is not enough: during push-off the
-toe stays down while the heel rises, and a lock then would hold the foot flat.) While in contact the foot's targets are frozen where contact
-began, flat on the floor with the heading it had then; a locked foot is released when the toe
-speeds up past the release speed or the heel lifts. Everything uses the current and past frames only.
+toe stays down while the heel rises, and a lock then would hold the foot flat.) While in
+contact the foot's targets are frozen where contact began, flat on the floor with the
+heading it had then; a locked foot is released when the ankle speeds up past the release
+speed or the heel lifts. Everything uses the current and past frames only.
 """
 
 from __future__ import annotations

@@ -30,8 +30,8 @@ from bwm.retarget.config import (
 )
 from bwm.retarget.contact import SIDES, FootLock
 from bwm.retarget.skeleton import ALL_KEYPOINTS, HAND_KEYPOINTS
-from bwm.retarget.tasks import OrientationsTask, PointsTask
 from bwm.retarget.targets import ORIENTED_LINKS, calibration, flatten, triads
+from bwm.retarget.tasks import OrientationsTask, PointsTask
 from bwm.robots.base import Robot
 from bwm.robots.model import RobotModel, build_spec
 
@@ -162,9 +162,7 @@ class Retargeter:
         self._pos_idx = np.array([_K[k] for k in self._pos_names])
         self._ankle_rows = np.array([self._pos_names.index(f"{s}_ankle") for s in SIDES])
         self._toe_rows = np.array([self._pos_names.index(f"{s}_toe") for s in SIDES])
-        self.points = PointsTask(
-            m, [m.site(_site(k)).id for k in self._pos_names], self._pos_cost
-        )
+        self.points = PointsTask(m, [m.site(_site(k)).id for k in self._pos_names], self._pos_cost)
         rot_cost = {
             "pelvis": w.pelvis_orientation,
             "torso": w.torso_orientation,
@@ -188,7 +186,9 @@ class Retargeter:
         self.limits: list[mink.Limit] = [mink.ConfigurationLimit(m, gain=0.95)]
         if self.config.velocity_limit_scale > 0:
             vel = self.rm.robot.velocity_limit_rad_s * self.config.velocity_limit_scale
-            self.limits.append(mink.VelocityLimit(m, dict(zip(self.rm.robot.joint_names, vel))))
+            self.limits.append(
+                mink.VelocityLimit(m, dict(zip(self.rm.robot.joint_names, vel, strict=True)))
+            )
         soles = [_site(f"{s}_sole{i}") for s in SIDES for i in range(len(FOOT_SOLE_POINTS))]
         sole_ids = np.array([m.site(n).id for n in soles])
         self.limits.append(FloorLimit(m, sole_ids, self.config.floor_margin_m))
@@ -208,16 +208,15 @@ class Retargeter:
         self.conf.update(q0)
         data = self.conf.data
         kp = data.site_xpos[self._kp_site_ids].copy()
-        rot = {k: data.xmat[self.model.body(b).id].reshape(3, 3).copy()
-               for k, b in ORIENTED_LINKS.items()}  # fmt: skip
+        rot = {
+            k: data.xmat[self.model.body(b).id].reshape(3, 3).copy()
+            for k, b in ORIENTED_LINKS.items()
+        }
         self.calib = calibration(kp, rot)
-        sole_z = (data.xpos[self.model.body("left_ankle_roll_link").id, 2]
-                  + FOOT_SOLE_POINTS[0][2])  # fmt: skip
+        sole_z = data.xpos[self.model.body("left_ankle_roll_link").id, 2] + FOOT_SOLE_POINTS[0][2]
         self._flat_ankle_height_m = kp[_K["left_ankle"], 2] - sole_z
         # Toe relative to ankle of a flat foot heading along +x, in the world frame.
-        self._flat_toe_offset = {
-            s: kp[_K[f"{s}_toe"]] - kp[_K[f"{s}_ankle"]] for s in SIDES
-        }
+        self._flat_toe_offset = {s: kp[_K[f"{s}_toe"]] - kp[_K[f"{s}_ankle"]] for s in SIDES}
         q_default = q0.copy()
         q_default[self.rm.joint_qpos_adr] = self.rm.robot.default_joint_pos_rad
         self.q_default = q_default
@@ -270,8 +269,9 @@ class Retargeter:
         """One IK velocity; without self-collision avoidance if that makes the QP infeasible."""
         for limits in (self.limits, self.limits[:-1]):
             try:
-                return mink.solve_ik(self.conf, self.tasks, dt_s, self.config.solver,
-                                     damping=1e-4, limits=limits)  # fmt: skip
+                return mink.solve_ik(
+                    self.conf, self.tasks, dt_s, self.config.solver, damping=1e-4, limits=limits
+                )
             except mink.NoSolutionFound:
                 self.num_fallbacks += 1
         return np.zeros(self.model.nv)

@@ -74,9 +74,13 @@ def self_penetration_m(rm: RobotModel, qpos: np.ndarray) -> float:
     data = mujoco.MjData(m)
     worst, fromto = 0.0, np.zeros(6)
     mujoco.mj_kinematics(m, data)  # qpos0: the zero pose, where designed overlaps show
-    pairs = [(g1, g2) for i, g1 in enumerate(geoms) for g2 in geoms[i + 1 :]
-             if not _adjacent(m, body[g1], body[g2])
-             and mujoco.mj_geomDistance(m, data, int(g1), int(g2), 0.05, fromto) > 0]  # fmt: skip
+    pairs = [
+        (g1, g2)
+        for i, g1 in enumerate(geoms)
+        for g2 in geoms[i + 1 :]
+        if not _adjacent(m, body[g1], body[g2])
+        and mujoco.mj_geomDistance(m, data, int(g1), int(g2), 0.05, fromto) > 0
+    ]
     for q in qpos:
         data.qpos[:] = q
         mujoco.mj_kinematics(m, data)

@@ -16,6 +16,7 @@ Every reader returns a `HumanMotion`: keypoints in `ALL_KEYPOINTS` order.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,8 +52,11 @@ class HumanMotion:
 def _skeleton_for(path: Path, num_joints: int, names: tuple[str, ...] | None) -> Skeleton:
     if names is not None:
         if len(names) != num_joints:
-            raise BwmInputError(path, f"{len(names)} joint names for {num_joints} joints",
-                                "store one name per joint")  # fmt: skip
+            raise BwmInputError(
+                path,
+                f"{len(names)} joint names for {num_joints} joints",
+                "store one name per joint",
+            )
         return skeleton_from_names(str(path), names)
     if num_joints == len(SMPLH_52.joint_names):
         return SMPLH_52
@@ -71,8 +75,11 @@ def _smplx22() -> Skeleton:
 
 def _joints(path: Path, arr: np.ndarray) -> np.ndarray:
     if arr.ndim != 3 or arr.shape[-1] != 3 or arr.shape[0] < 2:
-        raise BwmInputError(path, f"joint positions have shape {arr.shape}",
-                            "store (T >= 2, J, 3) positions in metres")  # fmt: skip
+        raise BwmInputError(
+            path,
+            f"joint positions have shape {arr.shape}",
+            "store (T >= 2, J, 3) positions in metres",
+        )
     return arr.astype(np.float64)
 
 
@@ -84,8 +91,11 @@ def read_joint_npz(path: Path) -> HumanMotion:
     except (ValueError, OSError) as exc:
         raise BwmInputError(path, f"not a readable npz ({exc})", "re-export it") from None
     if "global_joint_positions" not in raw:
-        raise BwmInputError(path, "no `global_joint_positions`",
-                            "store (T, J, 3) joint positions as `global_joint_positions`")
+        raise BwmInputError(
+            path,
+            "no `global_joint_positions`",
+            "store (T, J, 3) joint positions as `global_joint_positions`",
+        )
     joints = _joints(path, np.asarray(raw["global_joint_positions"]))
     names = tuple(str(n) for n in raw["joint_names"]) if "joint_names" in raw else None
     skel = _skeleton_for(path, joints.shape[1], names)
@@ -101,13 +111,19 @@ def read_omomo_pt(path: Path) -> HumanMotion:
     try:
         tensor = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for foreign or unsafe files
-        raise BwmInputError(path, f"not a plain tensor file ({str(exc)[:200]})",
-                            "pass OMOMO .pt files that hold one tensor") from None
+        raise BwmInputError(
+            path,
+            f"not a plain tensor file ({str(exc)[:200]})",
+            "pass OMOMO .pt files that hold one tensor",
+        ) from None
     if not isinstance(tensor, torch.Tensor) or tensor.ndim != 2:
         raise BwmInputError(path, "does not hold one (T, D) tensor", "pass an OMOMO .pt file")
     if tensor.shape[1] < OMOMO_JOINT_COLUMNS.stop:
-        raise BwmInputError(path, f"rows have {tensor.shape[1]} values",
-                            f"OMOMO rows have at least {OMOMO_JOINT_COLUMNS.stop}")  # fmt: skip
+        raise BwmInputError(
+            path,
+            f"rows have {tensor.shape[1]} values",
+            f"OMOMO rows have at least {OMOMO_JOINT_COLUMNS.stop}",
+        )
     cols = tensor.detach().to(torch.float64).numpy()[:, OMOMO_JOINT_COLUMNS]
     joints = _joints(path, cols.reshape(len(cols), 52, 3))
     return HumanMotion(path.stem, SMPLH_52.keypoints(joints), OMOMO_FPS, None, SMPLH_52.name)
@@ -147,8 +163,9 @@ def read_human(path: str | Path) -> HumanMotion:
         raise BwmInputError(path, "no such file", "check the path")
     reader = READERS.get(path.suffix.lower())
     if reader is None:
-        raise BwmInputError(path, f"unknown human motion format {path.suffix!r}",
-                            f"use one of {', '.join(READERS)}")  # fmt: skip
+        raise BwmInputError(
+            path, f"unknown human motion format {path.suffix!r}", f"use one of {', '.join(READERS)}"
+        )
     return reader(path)
 
 
@@ -162,6 +179,8 @@ def estimate_height_m(keypoints_w: np.ndarray) -> float:
 
     k = {n: i for i, n in enumerate(ALL_KEYPOINTS)}
     chain = ("left_ankle", "left_knee", "left_hip", "pelvis", "spine", "neck")
-    seg = [np.linalg.norm(keypoints_w[:, k[a]] - keypoints_w[:, k[b]], axis=-1)
-           for a, b in zip(chain[:-1], chain[1:])]  # fmt: skip
+    seg = [
+        np.linalg.norm(keypoints_w[:, k[a]] - keypoints_w[:, k[b]], axis=-1)
+        for a, b in itertools.pairwise(chain)
+    ]
     return float(np.nanmedian(np.sum(seg, axis=0)) / 0.83)

@@ -81,8 +81,10 @@ class Skeleton:
     @property
     def keypoint_index(self) -> np.ndarray:
         """Column of each keypoint in ALL_KEYPOINTS order; -1 where the format lacks it."""
-        cols = [self.joint_names.index(self.keypoint_joints[k]) if k in self.keypoint_joints
-                else -1 for k in ALL_KEYPOINTS]
+        cols = [
+            self.joint_names.index(self.keypoint_joints[k]) if k in self.keypoint_joints else -1
+            for k in ALL_KEYPOINTS
+        ]
         return np.array(cols, dtype=np.int64)
 
     def keypoints(self, joints_w: np.ndarray) -> np.ndarray:
@@ -160,10 +162,10 @@ _ALIASES: dict[str, tuple[str, ...]] = {
     "right_elbow": ("right_elbow", "r_elbow", "rightforearm", "rightelbow"),
     "left_wrist": ("left_wrist", "l_wrist", "lefthand", "leftwrist"),
     "right_wrist": ("right_wrist", "r_wrist", "righthand", "rightwrist"),
-    "left_index": ("left_index1", "l_index1", "lefthandindex1"),
-    "left_pinky": ("left_pinky1", "l_pinky1", "lefthandpinky1"),
-    "right_index": ("right_index1", "r_index1", "righthandindex1"),
-    "right_pinky": ("right_pinky1", "r_pinky1", "righthandpinky1"),
+    "left_index": ("left_index", "left_index1", "l_index1", "lefthandindex1"),
+    "left_pinky": ("left_pinky", "left_pinky1", "l_pinky1", "lefthandpinky1"),
+    "right_index": ("right_index", "right_index1", "r_index1", "righthandindex1"),
+    "right_pinky": ("right_pinky", "right_pinky1", "r_pinky1", "righthandpinky1"),
 }
 """Common names of each keypoint (lower case; SMPL, SMPL-H, Mixamo / LAFAN BVH)."""
 

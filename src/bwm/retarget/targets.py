@@ -33,7 +33,7 @@ _UP = np.array([0.0, 0.0, 1.0])
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (np.cross costs ~10x more on the small arrays used here)."""
+    """The cross product a x b over the last axis (np.cross costs ~10x more on the small arrays used here)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
@@ -89,7 +89,7 @@ def triads(kp: np.ndarray) -> dict[str, np.ndarray]:
             _p(kp, "left_shoulder") - _p(kp, "right_shoulder"), _p(kp, "neck") - _p(kp, "spine")
         ),
     }
-    up = np.broadcast_to(_UP, kp.shape[:-2] + (3,))
+    up = np.broadcast_to(_UP, (*kp.shape[:-2], 3))
     for side in ("left", "right"):
         out[f"{side}_foot"] = frame_from_x_z(_p(kp, f"{side}_toe") - _p(kp, f"{side}_ankle"), up)
         index, pinky = _p(kp, f"{side}_index"), _p(kp, f"{side}_pinky")

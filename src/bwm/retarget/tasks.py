@@ -48,8 +48,9 @@ class PointsTask(mink.Task):
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked translational site Jacobians (3N, nv)."""
         for i, sid in enumerate(self.site_ids):
-            mujoco.mj_jacSite(self.model, configuration.data, self._jac[3 * i : 3 * i + 3],
-                              None, int(sid))  # fmt: skip
+            mujoco.mj_jacSite(
+                self.model, configuration.data, self._jac[3 * i : 3 * i + 3], None, int(sid)
+            )
         return self._jac
 
 
@@ -74,6 +75,7 @@ class OrientationsTask(mink.Task):
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked rotational body Jacobians in the world frame (3N, nv)."""
         for i, bid in enumerate(self.body_ids):
-            mujoco.mj_jacBody(self.model, configuration.data, None,
-                              self._jac[3 * i : 3 * i + 3], int(bid))  # fmt: skip
+            mujoco.mj_jacBody(
+                self.model, configuration.data, None, self._jac[3 * i : 3 * i + 3], int(bid)
+            )
         return self._jac
