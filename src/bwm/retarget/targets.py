@@ -33,7 +33,7 @@ _UP = np.array([0.0, 0.0, 1.0])
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The cross product a x b over the last axis (np.cross costs ~10x more on the small arrays used here)."""
+    """The cross product a x b over the last axis (np.cross is ~10x slower on tiny arrays)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
