@@ -29,6 +29,8 @@ OMOMO_FPS = 30.0
 """Frame rate of the OMOMO captures."""
 OMOMO_JOINT_COLUMNS = slice(162, 162 + 52 * 3)
 """Columns of the 52 SMPL-H joint positions in an OMOMO tensor row."""
+HEIGHT_PER_CHAIN = 0.79
+"""Ankle-to-neck chain length over standing height (see `estimate_height_m`)."""
 DEFAULT_NPZ_FPS = 30.0
 """Frame rate of a joint-position `.npz` that does not store one."""
 
@@ -170,10 +172,12 @@ def read_human(path: str | Path) -> HumanMotion:
 
 
 def estimate_height_m(keypoints_w: np.ndarray) -> float:
-    """A person's height from the longest chain ankle-knee-hip-pelvis-spine-neck seen so far.
+    """A person's height from the median length of the chain ankle-knee-hip-pelvis-spine-neck.
 
-    The neck-to-crown and ankle-to-sole parts the joints do not cover are taken as 13 % and
-    4 % of the height (anthropometric averages), so height = chain / 0.83. Uses frames <= t.
+    The chain misses the head and the heel and is bent at the hip, so height = chain / 0.79:
+    the ratio of the two OMOMO subjects whose heights holosoma-retargeting lists (1.94 m and
+    1.65 m; their chains give 0.782 and 0.803). Expect a few per cent of error on others; pass
+    the height when it is known.
     """
     from bwm.retarget.skeleton import ALL_KEYPOINTS
 
@@ -183,4 +187,4 @@ def estimate_height_m(keypoints_w: np.ndarray) -> float:
         np.linalg.norm(keypoints_w[:, k[a]] - keypoints_w[:, k[b]], axis=-1)
         for a, b in itertools.pairwise(chain)
     ]
-    return float(np.nanmedian(np.sum(seg, axis=0)) / 0.83)
+    return float(np.nanmedian(np.sum(seg, axis=0)) / HEIGHT_PER_CHAIN)
