@@ -1,0 +1,203 @@
+"""A command source driven by a human skeleton: `human_frame` messages retargeted live.
+
+`HumanSource` is the WebSocket source of `bwm.deploy.sources` (same port, token, limits,
+`frame` / `switch` / `r_safe` messages) that also accepts
+
+    {"type": "human_frame", "seq": int, "t": seconds (optional),
+     "skeleton": "smplh52" | "smpl24" (or "joints": [names]),
+     "positions": [[x, y, z], ...]}   metres, world frame, z up; null for a joint not seen
+
+Each accepted message is retargeted to a G1 frame in the server thread by the causal
+retargeter of `bwm.retarget` (a few milliseconds), and the G1 frame joins the same bounded
+queue as sent G1 frames, so the control loop never waits on IK. Bad human frames are
+rejected and counted by reason beside the G1 ones: the message's own faults ("human_json",
+"unknown_skeleton", "bad_positions", "out_of_order") and the retargeter's frame checks
+("missing_joint", "non_finite", "teleport", "bone_length"). A new connection starts a new
+stream: the retargeter is reset and starts again from the default pose.
+
+`LatencyProbe`, a loop observer, measures how long a human frame takes from arriving to the
+first PD target computed with it in the reference window.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+
+from bwm.deploy.sources import Frame, Poll, Rejected, WebSocketSource
+from bwm.retarget.config import RetargetConfig, default_config
+from bwm.retarget.ik import Retargeter
+from bwm.retarget.skeleton import SKELETONS, Skeleton, skeleton_from_names
+from bwm.robots.base import Robot
+
+MAX_HUMAN_JOINTS = 128
+"""Largest skeleton a message may declare."""
+
+
+def parse_human_frame(
+    msg: dict, skeletons: dict[tuple[str, ...], Skeleton]
+) -> tuple[int, float | None, np.ndarray]:
+    """Validate a decoded `human_frame` message; return (seq, t or None, keypoints (K, 3)).
+
+    Args:
+        msg: The decoded JSON object.
+        skeletons: Cache of skeletons declared by joint names (filled here).
+
+    Raises:
+        Rejected: "seq", "bad_t", "unknown_skeleton", "bad_positions" or "missing_joint".
+    """
+    seq = msg.get("seq")
+    if not isinstance(seq, int) or isinstance(seq, bool):
+        raise Rejected("seq")
+    t = msg.get("t")
+    if t is not None and (not isinstance(t, int | float) or isinstance(t, bool) or t != t):
+        raise Rejected("bad_t")
+    skel = _skeleton(msg, skeletons)
+    pos = msg.get("positions")
+    if not isinstance(pos, list) or len(pos) != len(skel.joint_names):
+        raise Rejected("bad_positions")
+    rows = np.full((len(pos), 3), np.nan)
+    for i, p in enumerate(pos):
+        if p is None:
+            continue  # a joint the tracker lost: NaN, which the frame checks reject if needed
+        if not isinstance(p, list) or len(p) != 3:
+            raise Rejected("bad_positions")
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in p):
+            raise Rejected("bad_positions")
+        rows[i] = p
+    return seq, None if t is None else float(t), skel.keypoints(rows)
+
+
+def _skeleton(msg: dict, skeletons: dict[tuple[str, ...], Skeleton]) -> Skeleton:
+    name, joints = msg.get("skeleton"), msg.get("joints")
+    if joints is None:
+        if name not in SKELETONS:
+            raise Rejected("unknown_skeleton")
+        return SKELETONS[name]
+    ok = isinstance(joints, list) and 0 < len(joints) <= MAX_HUMAN_JOINTS
+    if not ok or not all(isinstance(j, str) for j in joints):
+        raise Rejected("unknown_skeleton")
+    key = tuple(joints)
+    if key not in skeletons:
+        try:
+            skeletons[key] = skeleton_from_names("human_frame", key)
+        except ValueError:  # BwmInputError: a keypoint has no joint among the names
+            raise Rejected("missing_joint") from None
+        if len(skeletons) > 16:  # a client cycling names must not grow this without bound
+            skeletons.pop(next(iter(skeletons)))
+    return skeletons[key]
+
+
+class HumanSource(WebSocketSource):
+    """`WebSocketSource` plus `human_frame` messages, retargeted in the server thread."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        human_height_m: float,
+        control_hz: float = 50.0,
+        config: RetargetConfig | None = None,
+        **kw,
+    ) -> None:
+        """Start listening; `kw` go to `WebSocketSource` (host, port, token, limits).
+
+        Args:
+            robot: The robot frames are retargeted to.
+            human_height_m: The performer's standing height (sets the scale).
+            control_hz: Stream rate assumed when messages carry no `t`.
+            config: Retargeter settings.
+        """
+        self.retargeter = Retargeter(
+            robot, config or default_config(), human_height_m=human_height_m, fps=control_hz
+        )
+        self._rm = self.retargeter.rm
+        self._skeletons: dict[tuple[str, ...], Skeleton] = {}
+        self._human_seq: int | None = None
+        self._human_lock = threading.Lock()
+        self.latest_human_w: np.ndarray | None = None
+        """Scaled keypoints of the newest accepted human frame, (K, 3) (for the viewer)."""
+        self._arrivals: list[float] = []
+        self.polled_arrivals: list[float] = []
+        """Arrival times (perf_counter) of the frames the last `poll` returned."""
+        super().__init__(robot.num_joints, **kw)
+
+    def _admit(self, conn) -> bool:
+        admitted = super()._admit(conn)
+        if admitted:
+            with self._human_lock:
+                self._human_seq = None
+                self.retargeter.reset()
+        return admitted
+
+    def receive(self, text: str | bytes) -> None:
+        """Retarget a `human_frame`; hand anything else to `WebSocketSource.receive`."""
+        arrived = time.perf_counter()
+        if isinstance(text, bytes) or '"human_frame"' not in text:
+            super().receive(text)
+            return
+        try:
+            msg = json.loads(text)
+        except (ValueError, RecursionError):
+            self._drop("human_json")
+            return
+        if not isinstance(msg, dict) or msg.get("type") != "human_frame":
+            super().receive(text)
+            return
+        try:
+            frame = self._retarget(msg)
+        except Rejected as exc:
+            self._drop(exc.reason)
+            return
+        self._enqueue(frame, arrived)
+
+    def _retarget(self, msg: dict) -> Frame:
+        with self._human_lock:
+            seq, t_s, kp = parse_human_frame(msg, self._skeletons)
+            if self._human_seq is not None and seq <= self._human_seq:
+                raise Rejected("out_of_order")
+            step = self.retargeter.step(kp, t_s)
+            if step.rejected is not None:
+                raise Rejected(step.rejected)
+            self._human_seq = seq
+            self.latest_human_w = kp * self.retargeter.scale
+        q, a = step.qpos, self._rm.root_qpos_adr
+        return Frame(q[a : a + 3].copy(), q[a + 3 : a + 7].copy(), q[self._rm.joint_qpos_adr])
+
+    def _enqueue(self, frame: Frame, arrived: float) -> None:
+        with self._lock:
+            if len(self._queue) == self._queue.maxlen:
+                self.stats.rejected["overflow"] += 1
+                self._arrivals.pop(0)
+            self._queue.append(("frame", frame))
+            self._arrivals.append(arrived)
+            self.stats.accepted += 1
+
+    def poll(self) -> Poll:
+        """As `WebSocketSource.poll`; also notes when the returned human frames arrived."""
+        with self._lock:
+            arrivals, self._arrivals = self._arrivals, []
+        self.polled_arrivals = arrivals
+        return super().poll()
+
+
+class LatencyProbe:
+    """Loop observer: seconds from each human frame's arrival to the end of the step using it.
+
+    The step's end is after its PD target and its physics step (the plant), so the figure
+    is an upper bound on arrival-to-PD-target; the reference's designed look-ahead (the
+    frame is played `lookahead_frames` later) is not part of it.
+    """
+
+    def __init__(self, source: HumanSource) -> None:
+        self.source = source
+        self.latencies_s: list[float] = []
+
+    def __call__(self, snap) -> None:
+        """Record the frames polled by the step that just ended."""
+        now = time.perf_counter()
+        self.latencies_s += [now - a for a in self.source.polled_arrivals]
+        self.source.polled_arrivals = []
