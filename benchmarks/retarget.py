@@ -9,6 +9,10 @@
   with another retarget of the same take (holosoma's offline `sub3_largebox_003_mj.npz` from
   bwm's samples): mean keypoint distance over the 14 tracked links after aligning the start,
   per link, foot sliding in contact, floor and self-penetration of both;
+- serve latency (`--serve-s`): `bwm serve --source human` in-process with a small untrained
+  network (timing needs no skill), a client streaming the capture at 50 Hz over the
+  WebSocket; milliseconds from a human frame's arrival to the end of the first control step
+  that has it in the reference window (retargeting, queueing until the loop polls, the step);
 - `--picture PNG`: both retargets side by side at a few instants (MuJoCo offscreen render),
   the scaled human keypoints drawn as dots on ours.
 
@@ -108,6 +112,77 @@ def quality(human, height_m: float, reference: Path):
     return ours, ref, rows, link_rows
 
 
+def _at_50hz(human) -> np.ndarray:
+    """The capture's keypoints linearly interpolated to 50 Hz, (T', K, 3)."""
+    kp = human.keypoints_w
+    t_in = np.arange(len(kp)) / human.fps
+    t_out = np.arange(0.0, t_in[-1], 0.02)
+    flat = kp.reshape(len(kp), -1)
+    cols = [np.interp(t_out, t_in, flat[:, c]) for c in range(flat.shape[1])]
+    return np.stack(cols, axis=1).reshape(len(t_out), *kp.shape[1:])
+
+
+def serve_latency(human, height_m: float, seconds: float) -> dict:
+    """`bwm serve --source human` in-process: a client streams the capture at 50 Hz over the
+    WebSocket; seconds from each frame's arrival to the end of the control step using it."""
+    import json
+    import threading
+
+    import torch
+    from websockets.sync.client import connect
+
+    from bwm.controller import Controller
+    from bwm.deploy.human_source import HumanSource, LatencyProbe
+    from bwm.deploy.loop import LiveLoop, LoopCfg
+    from bwm.deploy.plant import SimPlant
+    from bwm.model import BehaviorWorldModel
+    from bwm.model.config import bwm_cpu_small
+    from bwm.retarget.skeleton import ALL_KEYPOINTS
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    robot = get_robot("g1")
+    model = BehaviorWorldModel(bwm_cpu_small()).eval()  # timing needs no skill
+    plant = SimPlant(robot)
+    plant.set_pose(plant.stand_qpos())
+    source = HumanSource(robot, human_height_m=height_m, port=0)
+    probe = LatencyProbe(source)
+    loop = LiveLoop(Controller(model, 3.0), source, plant, LoopCfg(max_duration_s=seconds),
+                    [probe])  # fmt: skip
+    frames = _at_50hz(human)
+
+    def client() -> None:
+        with connect(source.url) as ws:
+            start = time.perf_counter()
+            for i in range(int(seconds * 50)):
+                kp = frames[i % len(frames)]
+                msg = {
+                    "type": "human_frame",
+                    "seq": i,
+                    "t": i * 0.02,
+                    "joints": list(ALL_KEYPOINTS),
+                    "positions": [None if np.isnan(p).any() else p.tolist() for p in kp],
+                }
+                ws.send(json.dumps(msg))
+                time.sleep(max(0.0, start + (i + 1) * 0.02 - time.perf_counter()))
+
+    thread = threading.Thread(target=client, daemon=True)
+    thread.start()
+    report = loop.run()
+    thread.join(timeout=5.0)
+    loop.close()
+    source.close()
+    plant.close()
+    lat_ms = 1e3 * np.array(probe.latencies_s[50:])  # after the loop's warm-up
+    return {
+        "frames": len(lat_ms),
+        "p50_ms": np.median(lat_ms),
+        "p99_ms": np.percentile(lat_ms, 99),
+        "rejected": dict(source.stats.rejected),
+        "overruns": report.overruns_after_warmup,
+    }
+
+
 def picture(ours, ref, human, height_m: float, out: Path, times_s=(0.5, 2.0, 3.5, 5.0)) -> None:
     """Ours (top, with the scaled human keypoints) and the reference (bottom) at `times_s`."""
     import imageio.v2 as imageio
@@ -136,13 +211,13 @@ def picture(ours, ref, human, height_m: float, out: Path, times_s=(0.5, 2.0, 3.5
         tiles = []
         qpos = rm.qpos(clip.root_pos_w, clip.root_quat_w, clip.joint_pos)
         for t_s in times_s:
-            i = min(int(round(t_s * clip.fps)), clip.num_frames - 1)
+            i = min(round(t_s * clip.fps), clip.num_frames - 1)
             data.qpos[:] = qpos[i]
             mujoco.mj_forward(model, data)
             cam.lookat[:] = [*qpos[i, :2], 0.6]
             renderer.update_scene(data, cam)
             if dots:
-                h = min(int(round(t_s * human.fps)), len(human.keypoints_w) - 1)
+                h = min(round(t_s * human.fps), len(human.keypoints_w) - 1)
                 _add_dots(renderer.scene, human.keypoints_w[h] * scale)
             tiles.append(renderer.render())
         rows.append(np.concatenate(tiles, axis=1))
@@ -171,8 +246,10 @@ def main() -> None:
     ap.add_argument("--picture", type=Path, default=None, help="write the side-by-side PNG")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--core", type=int, default=0, help="CPU core to pin to")
+    ap.add_argument("--serve-s", type=float, default=8.0, help="serve latency run (0: skip)")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") else None
+    if cores is not None:
         os.sched_setaffinity(0, {args.core})
     human = read_human(args.human)
     height = args.height_m or human.height_m
@@ -192,6 +269,16 @@ def main() -> None:
             ["frames", "retargeter (frames/s/worker)", "file pipeline (frames/s/worker)"],
             [[th["frames"], f"{th['retarget_fps']:.0f}", f"{th['file_fps']:.0f}"]],
         ))  # fmt: skip
+        if args.serve_s > 0:
+            if cores is not None:  # the loop, the stream's thread and the client: all cores
+                os.sched_setaffinity(0, cores)
+            lat = serve_latency(human, height, args.serve_s)
+            print(markdown_table(
+                ["human frames", "arrival -> PD target p50 (ms)", "p99 (ms)", "rejected",
+                 "loop overruns"],
+                [[lat["frames"], f"{lat['p50_ms']:.1f}", f"{lat['p99_ms']:.1f}",
+                  lat["rejected"] or "none", lat["overruns"]]],
+            ))  # fmt: skip
         if args.reference is not None:
             ours, ref, rows, link_rows = quality(human, height, args.reference)
             print(markdown_table(["measure", "bwm (causal)", "reference"], rows))

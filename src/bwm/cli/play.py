@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Literal
 
 from bwm.errors import BwmInputError
 from bwm.filter import R_SAFE
@@ -179,6 +180,8 @@ def serve(
     cpu: int | None = None,
     rt_priority: int | None = None,
     compile: bool = False,
+    source: Literal["g1", "human"] = "g1",
+    human_height_m: float = 1.75,
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -202,6 +205,9 @@ def serve(
             other work on the machine cannot preempt it (default: normal scheduling).
         compile: Compile the step with torch.compile before the loop starts (about 25% less
             time per step on a CPU; the first compile takes 20-45 s).
+        source: "human" also accepts `human_frame` messages (a human skeleton), retargeted to
+            the robot live (docs/retargeting.md); "g1" takes robot frames only.
+        human_height_m: The performer's standing height (with `--source human`).
     """
     from bwm.deploy.guard import BIND_FIX, check_bind, resolve_token
     from bwm.deploy.loop import LiveLoop
@@ -214,16 +220,23 @@ def serve(
         raise BwmInputError("--host", str(exc), BIND_FIX) from None
     controller, plant = _setup(checkpoint, robot, r_safe, threads, compile)
     try:
-        source = WebSocketSource(plant.robot.num_joints, host=host, port=port, token=token)
+        if source == "human":
+            from bwm.deploy.human_source import HumanSource
+
+            stream = HumanSource(
+                plant.robot, human_height_m=human_height_m, host=host, port=port, token=token
+            )
+        else:
+            stream = WebSocketSource(plant.robot.num_joints, host=host, port=port, token=token)
     except OSError as exc:
         raise BwmInputError(
             f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
         ) from None
     plant.set_pose(plant.stand_qpos())
-    loop = LiveLoop(controller, source, plant, _loop_cfg(duration_s, lookahead_frames))
+    loop = LiveLoop(controller, stream, plant, _loop_cfg(duration_s, lookahead_frames))
     _pin(cpu, rt_priority)
     greeting = ", clients send the token first" if token else ""
-    print(f"command stream: {source.url} (idle until frames arrive{greeting})")
+    print(f"command stream: {stream.url} (idle until frames arrive{greeting})")
     _run(loop, viewer_port, viewer_host)
     plant.close()
     return 0

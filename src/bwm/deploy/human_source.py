@@ -110,6 +110,7 @@ class HumanSource(WebSocketSource):
             human_height_m: The performer's standing height (sets the scale).
             control_hz: Stream rate assumed when messages carry no `t`.
             config: Retargeter settings.
+            **kw: `WebSocketSource`'s host, port, token and limits.
         """
         self.retargeter = Retargeter(
             robot, config or default_config(), human_height_m=human_height_m, fps=control_hz
@@ -171,7 +172,8 @@ class HumanSource(WebSocketSource):
         with self._lock:
             if len(self._queue) == self._queue.maxlen:
                 self.stats.rejected["overflow"] += 1
-                self._arrivals.pop(0)
+                if self._arrivals:
+                    self._arrivals.pop(0)
             self._queue.append(("frame", frame))
             self._arrivals.append(arrived)
             self.stats.accepted += 1

@@ -25,6 +25,8 @@ GHOST_RGB = (70, 160, 255)
 """Reference ghost colour."""
 BOX_RGB = (150, 125, 100)
 """Terrain box colour."""
+HUMAN_RGB = (200, 40, 60)
+"""Colour of the human stick figure (a `human_frame` stream)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -45,6 +47,8 @@ class ViewerCfg:
     """Upper end of the R_safe slider (the inf setting is available by network message)."""
     ghost_opacity: float = 0.35
     """Opacity of the reference ghost."""
+    human_offset_m: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    """Where the human stick figure is drawn relative to where the robot copies it (beside)."""
     mesh_cell_m: float = 0.01
     """Grid of the mesh decimation (the G1's meshes have ~400k triangles, too many to draw
     twice in a browser without a GPU); 0 keeps them whole."""
@@ -97,6 +101,7 @@ class LiveViewer:
         self.robot = self._add_body("/robot", ROBOT_RGB, None)
         self.ghost = self._add_body("/ghost", GHOST_RGB, self.cfg.ghost_opacity)
         self._add_terrain()
+        self.human = self._add_human()
         self._add_gui()
         self._aim_camera()
         n = round(self.cfg.plot_window_s * self.cfg.update_hz)
@@ -119,6 +124,27 @@ class LiveViewer:
                 )
             )
         return handles
+
+    def _add_human(self):
+        """A stick figure for sources that retarget a human (they have `latest_human_w`)."""
+        if not hasattr(self.loop.source, "latest_human_w"):
+            return None
+        from bwm.retarget.skeleton import BONES
+
+        return self.server.scene.add_line_segments(
+            "/human",
+            np.zeros((len(BONES), 2, 3)),
+            HUMAN_RGB,
+            thickness=0.02,
+            position=self.cfg.human_offset_m,
+        )
+
+    def _pose_human(self) -> None:
+        kp = self.loop.source.latest_human_w
+        if kp is not None:
+            from bwm.retarget.skeleton import bone_segments
+
+            self.human.points = bone_segments(kp).astype(np.float32)
 
     def _add_terrain(self) -> None:
         terrain = self.loop.plant.terrain
@@ -196,6 +222,8 @@ class LiveViewer:
             self._pose(self._robot_data, snap.robot_qpos, self.robot)
             if snap.ref_qpos is not None:
                 self._pose(self._ghost_data, snap.ref_qpos, self.ghost)
+            if self.human is not None:
+                self._pose_human()
 
     def _update_panels(self, snap) -> None:
         t, m2, fired = (np.asarray(c) for c in zip(*self._history, strict=True))

@@ -46,10 +46,17 @@ KEYPOINT_POINTS: dict[str, tuple[str, tuple[float, float, float]]] = {
 FOOT_SOLE_POINTS: tuple[tuple[float, float, float], ...] = (
     (-0.054, 0.0, -0.035),
     (0.132, 0.0, -0.035),
+    (-0.044, 0.018, -0.035),
+    (-0.044, -0.018, -0.035),
+    (0.123, 0.018, -0.035),
+    (0.123, -0.018, -0.035),
+    (0.1, 0.026, -0.035),
+    (0.1, -0.026, -0.035),
     (0.05, 0.026, -0.035),
     (0.05, -0.026, -0.035),
 )
-"""Sole points in each ankle-roll frame (bottoms of the G1's foot capsules): the floor limit."""
+"""Sole points in each ankle-roll frame (the ends of the G1's seven foot capsules, 1 cm radius,
+at z = -0.025): the floor limit keeps them above z = 0."""
 
 _ARM = ("shoulder_yaw", "elbow_yaw", "wrist", "hand")
 _LEG = ("hip", "thigh", "shin", "linkage_brace")

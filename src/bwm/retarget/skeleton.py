@@ -191,3 +191,26 @@ def skeleton_from_names(source: str, joint_names: tuple[str, ...]) -> Skeleton:
             f"({', '.join(SKELETONS)})",
         )
     return Skeleton(name="named", joint_names=tuple(joint_names), keypoint_joints=found)
+
+
+BONES: tuple[tuple[str, str], ...] = (
+    ("pelvis", "left_hip"), ("pelvis", "right_hip"), ("left_hip", "left_knee"),
+    ("right_hip", "right_knee"), ("left_knee", "left_ankle"), ("right_knee", "right_ankle"),
+    ("left_ankle", "left_toe"), ("right_ankle", "right_toe"), ("pelvis", "spine"),
+    ("spine", "neck"), ("neck", "left_shoulder"), ("neck", "right_shoulder"),
+    ("left_shoulder", "left_elbow"), ("right_shoulder", "right_elbow"),
+    ("left_elbow", "left_wrist"), ("right_elbow", "right_wrist"),
+)  # fmt: skip
+"""Keypoint pairs drawn as a stick figure (the viewer)."""
+
+
+def bone_segments(kp: np.ndarray) -> np.ndarray:
+    """Stick-figure segments of keypoints (K, 3) in ALL_KEYPOINTS order, (len(BONES), 2, 3).
+
+    A bone with an absent end collapses onto the pelvis (drawn as nothing).
+    """
+    idx = np.array([[ALL_KEYPOINTS.index(a), ALL_KEYPOINTS.index(b)] for a, b in BONES])
+    seg = kp[idx]
+    bad = ~np.isfinite(seg).all(axis=(1, 2))
+    seg[bad] = kp[ALL_KEYPOINTS.index("pelvis")]
+    return seg
