@@ -121,3 +121,60 @@ def test_rigid_triads_give_the_link_orientation_at_any_pose(g1, rng):
         np.testing.assert_allclose(
             tri[name] @ rt.calib[name], data.xmat[body].reshape(3, 3), atol=1e-9
         )
+
+
+_BVH_JOINTS = (
+    ("Hips", None, (0, 0, 0)),
+    ("LeftUpLeg", "Hips", (10, -5, 0)),
+    ("LeftLeg", "LeftUpLeg", (0, -42, 0)),
+    ("LeftFoot", "LeftLeg", (0, -42, 0)),
+    ("LeftToeBase", "LeftFoot", (0, -8, 12)),
+    ("RightUpLeg", "Hips", (-10, -5, 0)),
+    ("RightLeg", "RightUpLeg", (0, -42, 0)),
+    ("RightFoot", "RightLeg", (0, -42, 0)),
+    ("RightToeBase", "RightFoot", (0, -8, 12)),
+    ("Spine", "Hips", (0, 10, 0)),
+    ("Spine1", "Spine", (0, 12, 0)),
+    ("Neck", "Spine1", (0, 14, 0)),
+    ("LeftShoulder", "Spine1", (6, 10, 0)),
+    ("LeftArm", "LeftShoulder", (12, 0, 0)),
+    ("LeftForeArm", "LeftArm", (0, -28, 0)),
+    ("LeftHand", "LeftForeArm", (0, -25, 0)),
+    ("RightArm", "Spine1", (-18, 10, 0)),
+    ("RightForeArm", "RightArm", (0, -28, 0)),
+    ("RightHand", "RightForeArm", (0, -25, 0)),
+)
+"""A Mixamo-named skeleton in centimetres, y up (offsets from the parent)."""
+
+
+def _bvh_text(root_x_cm: list[float]) -> str:
+    def emit(name: str, parent: str | None, off, depth: int) -> str:
+        pad = "  " * depth
+        head = "ROOT" if parent is None else "JOINT"
+        chans = "6 Xposition Yposition Zposition" if parent is None else "3"
+        out = f"{pad}{head} {name}\n{pad}{{\n{pad}  OFFSET {off[0]} {off[1]} {off[2]}\n"
+        out += f"{pad}  CHANNELS {chans} Zrotation Xrotation Yrotation\n"
+        kids = [j for j in _BVH_JOINTS if j[1] == name]
+        for k in kids:
+            out += emit(*k, depth + 1)
+        if not kids:
+            out += f"{pad}  End Site\n{pad}  {{\n{pad}    OFFSET 0 -5 0\n{pad}  }}\n"
+        return out + f"{pad}}}\n"
+
+    channels = 6 + 3 * (len(_BVH_JOINTS) - 1)
+    rows = [" ".join(["%g" % x, "100", "0"] + ["0"] * (channels - 3)) for x in root_x_cm]
+    head = f"MOTION\nFrames: {len(rows)}\nFrame Time: 0.02\n"
+    return "HIERARCHY\n" + emit(*_BVH_JOINTS[0], 0) + head + "\n".join(rows) + "\n"
+
+
+def test_bvh_joint_positions_in_metres_z_up(tmp_path):
+    (tmp_path / "take.bvh").write_text(_bvh_text([0.0, 2.0, 4.0]))
+    human = read_human(tmp_path / "take.bvh")
+    assert human.fps == pytest.approx(50.0) and human.keypoints_w.shape[0] == 3
+    kp = {k: human.keypoints_w[:, i] for i, k in enumerate(ALL_KEYPOINTS)}
+    # y up (x left, z forward) -> z up (x forward, y left), centimetres -> metres.
+    np.testing.assert_allclose(kp["pelvis"][:, 1], [0.0, 0.02, 0.04], atol=1e-6)
+    np.testing.assert_allclose(kp["pelvis"][0], [0.0, 0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(kp["left_toe"][0], [0.12, 0.10, 1.0 - 0.97], atol=1e-6)
+    # Mixamo's LeftShoulder is the clavicle: the shoulder keypoint is LeftArm.
+    np.testing.assert_allclose(kp["left_shoulder"][0], [0.0, 0.18, 1.0 + 0.32], atol=1e-6)

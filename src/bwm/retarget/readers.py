@@ -17,6 +17,7 @@ Every reader returns a `HumanMotion`: keypoints in `ALL_KEYPOINTS` order.
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,7 +135,9 @@ def read_omomo_pt(path: Path) -> HumanMotion:
 def read_bvh(path: Path) -> HumanMotion:
     """Read a BVH file's joint world positions with `bvhio` (see the module docstring)."""
     try:
-        import bvhio
+        with warnings.catch_warnings():  # bvhio's own `import glm` warns about PyGLM's rename
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            import bvhio
     except ImportError:
         raise BwmInputError(path, "reading BVH needs bvhio", "pip install bvhio") from None
     try:
