@@ -162,7 +162,7 @@ def _bvh_text(root_x_cm: list[float]) -> str:
         return out + f"{pad}}}\n"
 
     channels = 6 + 3 * (len(_BVH_JOINTS) - 1)
-    rows = [" ".join(["%g" % x, "100", "0"] + ["0"] * (channels - 3)) for x in root_x_cm]
+    rows = [" ".join([f"{x:g}", "100", "0"] + ["0"] * (channels - 3)) for x in root_x_cm]
     head = f"MOTION\nFrames: {len(rows)}\nFrame Time: 0.02\n"
     return "HIERARCHY\n" + emit(*_BVH_JOINTS[0], 0) + head + "\n".join(rows) + "\n"
 
