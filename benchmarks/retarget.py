@@ -11,8 +11,9 @@
   per link, foot sliding in contact, floor and self-penetration of both;
 - serve latency (`--serve-s`): `bwm serve --source human` in-process with a small untrained
   network (timing needs no skill), a client streaming the capture at 50 Hz over the
-  WebSocket; milliseconds from a human frame's arrival to the end of the first control step
-  that has it in the reference window (retargeting, queueing until the loop polls, the step);
+  WebSocket; milliseconds from a frame's arrival to the end of the first control step that
+  has it in the reference window (retargeting, queueing until the loop polls, the step), for
+  human frames and, as the baseline in the same run, the robot frames they retarget to;
 - `--picture PNG`: both retargets side by side at a few instants (MuJoCo offscreen render),
   the scaled human keypoints drawn as dots on ours.
 
@@ -123,8 +124,47 @@ def _at_50hz(human) -> np.ndarray:
 
 
 def serve_latency(human, height_m: float, seconds: float) -> dict:
-    """`bwm serve --source human` in-process: a client streams the capture at 50 Hz over the
-    WebSocket; seconds from each frame's arrival to the end of the control step using it."""
+    """`bwm serve --source human` in-process, streamed the capture as human frames and, as the
+    baseline, as the robot frames it retargets to: milliseconds from a frame's arrival to the
+    end of the control step that first has it in the reference window."""
+    import torch
+
+    from bwm.retarget.skeleton import ALL_KEYPOINTS
+
+    torch.set_num_threads(1)
+    robot = get_robot("g1")
+    frames = _ping_pong(_at_50hz(human), int(seconds * 50))
+    rt = Retargeter(robot, default_config(), human_height_m=height_m, fps=50.0)
+    rm = rt.rm
+    human_msgs, robot_msgs = [], []
+    for i, kp in enumerate(frames):
+        human_msgs.append(
+            {
+                "type": "human_frame",
+                "seq": i,
+                "t": i * 0.02,
+                "joints": list(ALL_KEYPOINTS),
+                "positions": [None if np.isnan(p).any() else p.tolist() for p in kp],
+            }
+        )
+        q = rt.step(kp, i * 0.02).qpos
+        robot_msgs.append({"type": "frame", "seq": i, "root_pos": q[:3].tolist(),
+                           "root_quat": q[3:7].tolist(),
+                           "joint_pos": q[rm.joint_qpos_adr].tolist()})  # fmt: skip
+    return {
+        "human": _serve_run(robot, height_m, human_msgs, seconds),
+        "robot": _serve_run(robot, height_m, robot_msgs, seconds),
+    }
+
+
+def _ping_pong(frames: np.ndarray, n: int) -> np.ndarray:
+    """`n` frames going forwards and backwards through `frames` (no jump at the ends)."""
+    period = 2 * (len(frames) - 1)
+    i = np.arange(n) % period
+    return frames[np.where(i < len(frames), i, period - i)]
+
+
+def _serve_run(robot, height_m: float, messages: list[dict], seconds: float) -> dict:
     import json
     import threading
 
@@ -137,32 +177,20 @@ def serve_latency(human, height_m: float, seconds: float) -> dict:
     from bwm.deploy.plant import SimPlant
     from bwm.model import BehaviorWorldModel
     from bwm.model.config import bwm_cpu_small
-    from bwm.retarget.skeleton import ALL_KEYPOINTS
 
-    torch.set_num_threads(1)
     torch.manual_seed(0)
-    robot = get_robot("g1")
     model = BehaviorWorldModel(bwm_cpu_small()).eval()  # timing needs no skill
     plant = SimPlant(robot)
     plant.set_pose(plant.stand_qpos())
     source = HumanSource(robot, human_height_m=height_m, port=0)
     probe = LatencyProbe(source)
-    loop = LiveLoop(Controller(model, 3.0), source, plant, LoopCfg(max_duration_s=seconds),
-                    [probe])  # fmt: skip
-    frames = _at_50hz(human)
+    cfg = LoopCfg(max_duration_s=seconds)
+    loop = LiveLoop(Controller(model, 3.0), source, plant, cfg, [probe])
 
     def client() -> None:
         with connect(source.url) as ws:
             start = time.perf_counter()
-            for i in range(int(seconds * 50)):
-                kp = frames[i % len(frames)]
-                msg = {
-                    "type": "human_frame",
-                    "seq": i,
-                    "t": i * 0.02,
-                    "joints": list(ALL_KEYPOINTS),
-                    "positions": [None if np.isnan(p).any() else p.tolist() for p in kp],
-                }
+            for i, msg in enumerate(messages):
                 ws.send(json.dumps(msg))
                 time.sleep(max(0.0, start + (i + 1) * 0.02 - time.perf_counter()))
 
@@ -273,12 +301,23 @@ def main() -> None:
             if cores is not None:  # the loop, the stream's thread and the client: all cores
                 os.sched_setaffinity(0, cores)
             lat = serve_latency(human, height, args.serve_s)
+            rows = [
+                [
+                    kind,
+                    r["frames"],
+                    f"{r['p50_ms']:.1f}",
+                    f"{r['p99_ms']:.1f}",
+                    r["rejected"] or "none",
+                    r["overruns"],
+                ]
+                for kind, r in lat.items()
+            ]
             print(markdown_table(
-                ["human frames", "arrival -> PD target p50 (ms)", "p99 (ms)", "rejected",
-                 "loop overruns"],
-                [[lat["frames"], f"{lat['p50_ms']:.1f}", f"{lat['p99_ms']:.1f}",
-                  lat["rejected"] or "none", lat["overruns"]]],
+                ["stream", "frames", "arrival -> PD target p50 (ms)", "p99 (ms)", "rejected",
+                 "loop overruns"], rows,
             ))  # fmt: skip
+            ratio = lat["human"]["p50_ms"] / lat["robot"]["p50_ms"]
+            print(f"human / robot stream, p50: {ratio:.2f}")
         if args.reference is not None:
             ours, ref, rows, link_rows = quality(human, height, args.reference)
             print(markdown_table(["measure", "bwm (causal)", "reference"], rows))

@@ -15,8 +15,8 @@ rejected and counted by reason beside the G1 ones: the message's own faults ("hu
 ("missing_joint", "non_finite", "teleport", "bone_length"). A new connection starts a new
 stream: the retargeter is reset and starts again from the default pose.
 
-`LatencyProbe`, a loop observer, measures how long a human frame takes from arriving to the
-first PD target computed with it in the reference window.
+`LatencyProbe`, a loop observer, measures how long a frame (human or robot) takes from
+arriving to the first PD target computed with it in the reference window.
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ class HumanSource(WebSocketSource):
         """Retarget a `human_frame`; hand anything else to `WebSocketSource.receive`."""
         arrived = time.perf_counter()
         if isinstance(text, bytes) or '"human_frame"' not in text:
-            super().receive(text)
+            self._receive_other(text, arrived)
             return
         try:
             msg = json.loads(text)
@@ -146,7 +146,7 @@ class HumanSource(WebSocketSource):
             self._drop("human_json")
             return
         if not isinstance(msg, dict) or msg.get("type") != "human_frame":
-            super().receive(text)
+            self._receive_other(text, arrived)
             return
         try:
             frame = self._retarget(msg)
@@ -154,6 +154,15 @@ class HumanSource(WebSocketSource):
             self._drop(exc.reason)
             return
         self._enqueue(frame, arrived)
+
+    def _receive_other(self, text: str | bytes, arrived: float) -> None:
+        """A robot frame or a control message: `WebSocketSource.receive`, noting arrivals."""
+        accepted = self.stats.accepted  # only this (the server) thread changes it
+        super().receive(text)
+        if self.stats.accepted > accepted:
+            with self._lock:
+                if self._queue and self._queue[-1][0] == "frame":
+                    self._arrivals.append(arrived)
 
     def _retarget(self, msg: dict) -> Frame:
         with self._human_lock:
