@@ -21,7 +21,7 @@ import importlib.resources
 import pickle
 import subprocess
 from pathlib import Path, PurePath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -29,6 +29,10 @@ import torch
 import bwm
 from bwm.atomic import atomic_write
 from bwm.errors import BwmInputError
+
+if TYPE_CHECKING:
+    from bwm.model import BehaviorWorldModel
+    from bwm.model.mlp import MLPTracker
 
 FORMAT_KEY = "__bwm_checkpoint__"
 """Payload key holding the format version (absent: not written by this format)."""
@@ -118,7 +122,7 @@ def allowed_class(name: str) -> type:
     return obj
 
 
-def _build(tag: str, cls: type, fields: dict) -> Any:
+def _build(tag: str, cls: Any, fields: dict) -> Any:
     if tag == "namedtuple":
         unknown = set(fields) - set(cls._fields)
     else:
@@ -248,9 +252,26 @@ def _bad(path: Path, problem: str) -> BwmInputError:
     return BwmInputError(path, problem, "use a file written by `bwm train`")
 
 
+def _fits(path: Path, build, weights: dict) -> None:
+    """Refuse weights whose names or shapes differ from the network their config describes.
+
+    The network is first built on the meta device (no memory): a config naming absurd sizes
+    costs nothing, and the real one is built only for weights that fit it.
+    """
+    try:
+        with torch.device("meta"):
+            expected = {k: v.shape for k, v in build().state_dict().items()}
+    except (TypeError, ValueError, RuntimeError, AttributeError) as exc:
+        raise _bad(path, f"its network config cannot be built ({exc})") from None
+    got = {k: v.shape for k, v in weights.items()}
+    if got != expected:
+        diff = sorted(set(got) ^ set(expected)) or [k for k in got if got[k] != expected[k]]
+        raise _bad(path, f"its weights do not fit its config (first difference: {diff[0]})")
+
+
 def load_network(
     path: str | Path, device: str | torch.device = "cpu"
-) -> tuple[Any, torch.nn.Module]:
+) -> tuple[Any, BehaviorWorldModel | MLPTracker]:
     """The trained network of a `bwm train` checkpoint, ready to act: (train_cfg, module).
 
     `path` may be `pretrained` (the checkpoint shipped with bwm). The BWM comes back as its
@@ -266,21 +287,25 @@ def load_network(
     cfg, weights = ck["train_cfg"], ck["policy"]
     if not isinstance(weights, dict) or getattr(cfg, "policy", None) not in ("bwm", "mlp"):
         raise _bad(path, "its config or weights are malformed")
+    if not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in weights.items()):
+        raise _bad(path, "its weights are not all named tensors")
     m = cfg.model
     if cfg.policy == "mlp":
         critic = weights.get("critic.net.0.weight")
         if not isinstance(critic, torch.Tensor) or critic.ndim != 2:
             raise _bad(path, "has no critic weights")
         dims = (FRAME_DIM, m.state_dim, m.action_dim, critic.shape[1])
-        module = MLPTracker(*dims, cfg.mlp_hidden, m)
+
+        def build() -> BehaviorWorldModel | MLPTracker:
+            return MLPTracker(*dims, cfg.mlp_hidden, m)
     else:
-        module = BehaviorWorldModel(m)
         prefix = "model."
         weights = {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
-    try:
-        module.load_state_dict(weights)
-    except RuntimeError as exc:
-        raise _bad(
-            path, f"its weights do not fit its config ({str(exc).splitlines()[0]})"
-        ) from None
+
+        def build() -> BehaviorWorldModel | MLPTracker:
+            return BehaviorWorldModel(m)
+
+    _fits(path, build, weights)
+    module = build()
+    module.load_state_dict(weights)
     return cfg, module.to(device).eval()

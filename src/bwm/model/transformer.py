@@ -4,8 +4,11 @@ One boolean mask enforces causality, the attention window (a token sees itself a
 tokens before it) and episode boundaries (paper 3.2). Rotary embeddings (Su et al. 2021) are
 applied to queries and keys *before* keys are cached, at the per-env position within the episode,
 so the order of slots in the ring buffer does not matter. `forward_sequence` recomputes a segment
-attached to a detached cache saved at its start, the sequence-level PPO update of paper 3.5; the
-mask follows /work/shared/notes/building-blocks.md section 2.2.
+attached to a detached cache saved at its start, the sequence-level PPO update of paper 3.5. Its
+mask (True = attend): a prefix slot is visible if it was valid at the segment start, lies within
+the last W steps of the query and no episode starts in the segment at or before the query; a
+segment token j is visible to query i if j <= i, i - j < W and both belong to the same episode.
+A query always sees itself, so no row is fully masked. Docs: `docs/architecture.md`.
 """
 
 from __future__ import annotations
@@ -277,7 +280,9 @@ class CausalTransformer(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.input = nn.Linear(cfg.input_dim, cfg.d_model)
-        self.blocks = nn.ModuleList(Block(cfg) for _ in range(cfg.num_layers))
+        blocks = [Block(cfg) for _ in range(cfg.num_layers)]
+        self.blocks = nn.ModuleList(blocks)
+        self._block_list = blocks  # the same modules, typed for the loops below
         self.norm = nn.LayerNorm(cfg.d_model)
 
     def _angles(self, pos: Tensor, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
@@ -302,7 +307,7 @@ class CausalTransformer(nn.Module):
         valid = cache.valid | (torch.arange(cache.window, device=e.device) == slot[:, None])
         cos, sin = self._angles(cache.pos[:, None], x.dtype)
         rings = []
-        for layer, block in enumerate(self.blocks):
+        for layer, block in enumerate(self._block_list):
             q, k, v = block.qkv_rotated(x, cos, sin)
             keys, values = _write_slot(cache.k[:, layer], cache.v[:, layer], envs, slot, k, v)
             rings.append((keys, values))
@@ -336,7 +341,7 @@ class CausalTransformer(nn.Module):
             pos0 = prefix.pos
             mask = torch.cat((prefix_mask(episode_start, prefix, self.cfg.attn_window), mask), -1)
         cos, sin = self._angles(sequence_positions(episode_start, pos0), x.dtype)
-        for layer, block in enumerate(self.blocks):
+        for layer, block in enumerate(self._block_list):
             q, k, v = block.qkv_rotated(x, cos, sin)
             if prefix is not None:
                 k = torch.cat((prefix.k[:, layer], k), dim=1)
