@@ -120,3 +120,49 @@ def test_latency_probe_measures_polled_frames(source, capture):
     source.poll()
     probe(None)
     assert len(probe.latencies_s) == 1 and 0 < probe.latencies_s[0] < 5.0
+
+
+def test_serve_source_human_drives_the_policy(
+    checkpoint_path, capture, capsys, monkeypatch, one_thread
+):
+    import io
+    import socket
+    import sys
+    import threading
+    import time
+
+    from websockets.sync.client import connect
+
+    from bwm.cli.play import serve
+
+    _, kp = capture
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(sys, "stdin", io.StringIO(""))
+    result = {}
+    args = {
+        "port": port,
+        "viewer_port": None,
+        "duration_s": 2.5,
+        "source": "human",
+        "human_height_m": 1.32,
+    }
+    thread = threading.Thread(target=lambda: result.update(rc=serve(checkpoint_path, **args)))
+    thread.start()
+    deadline = time.monotonic() + 20
+    while True:
+        try:
+            ws = connect(f"ws://127.0.0.1:{port}")
+            break
+        except OSError:
+            assert time.monotonic() < deadline, "serve did not listen"
+            time.sleep(0.05)
+    with ws:
+        for seq in range(40):
+            ws.send(_msg(seq, kp[min(seq, len(kp) - 1)]))
+            time.sleep(0.02)
+    thread.join(timeout=30)
+    out = capsys.readouterr().out
+    assert result == {"rc": 0}
+    assert "running: policy running" in out
