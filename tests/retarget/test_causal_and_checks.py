@@ -63,3 +63,15 @@ def test_each_bad_frame_kind_is_rejected_and_the_pose_held(g1, capture, kind):
     np.testing.assert_array_equal(step.qpos, held)
     # The stream goes on: the next good frame is accepted.
     assert rt.step(frames[11]).rejected is None
+
+
+def test_a_stream_whose_limbs_changed_for_good_is_measured_anew(g1, capture):
+    frames = capture.keypoints_w
+    rt = Retargeter(g1, default_config(), human_height_m=1.32, fps=50.0)
+    rt.step(frames[0])
+    longer = frames[1].copy()
+    k = ALL_KEYPOINTS.index
+    longer[k("left_wrist")] += 0.6 * (frames[1, k("left_wrist")] - frames[1, k("left_elbow")])
+    n = default_config().checks.rebase_after_frames
+    reasons = [rt.step(longer, 0.02 * (i + 2)).rejected for i in range(n + 1)]
+    assert reasons == ["bone_length"] * n + [None]

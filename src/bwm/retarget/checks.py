@@ -8,7 +8,9 @@ reason, offline and live alike. The kinds:
 - `teleport`: a keypoint moved faster than `FrameChecks.max_speed_m_s` since the last accepted
   frame (a tracking swap or a recentred capture);
 - `bone_length`: a limb is longer or shorter than on the first accepted frame by more than
-  `FrameChecks.bone_tolerance` (a mislabelled joint).
+  `FrameChecks.bone_tolerance` (a mislabelled joint). After `FrameChecks.rebase_after_frames`
+  such rejections in a row the limbs are measured anew (the first frame was the bad one, or
+  the performer changed), so a stream is never rejected for good.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class FrameChecker:
         self._last: np.ndarray | None = None
         self._last_t = 0.0
         self._limbs: np.ndarray | None = None
+        self._bone_rejections = 0
 
     def check(self, kp_w: np.ndarray, t_s: float) -> str | None:
         """The reason to reject keypoints (K, 3) at time `t_s`, or None to accept them.
@@ -66,8 +69,12 @@ class FrameChecker:
                 return "teleport"
             ratio = limbs / np.maximum(self._limbs, 1e-6)
             if np.abs(ratio - 1.0).max() > self.checks.bone_tolerance:
-                return "bone_length"
+                self._bone_rejections += 1
+                if self._bone_rejections <= self.checks.rebase_after_frames:
+                    return "bone_length"
+                self._limbs = limbs
         else:
             self._limbs = limbs
+        self._bone_rejections = 0
         self._last, self._last_t = req.copy(), t_s
         return None

@@ -32,12 +32,16 @@ class ClipReport:
     """Rejected frames by reason (the previous pose was held)."""
     locked_fraction: float
     """Share of foot-frames spent locked in contact."""
+    ik_fallbacks: int = 0
+    """IK iterations solved without self-collision avoidance (it made the QP infeasible)."""
 
     def lines(self) -> list[str]:
         """Readable findings (empty when nothing was rejected)."""
         out = [f"rejected {n} frames: {reason}" for reason, n in sorted(self.rejected.items())]
         if self.dropped_leading:
             out.append(f"dropped {self.dropped_leading} leading frames")
+        if self.ik_fallbacks:
+            out.append(f"{self.ik_fallbacks} IK iterations without self-collision avoidance")
         return out
 
 
@@ -75,5 +79,7 @@ def retarget_human(
         source=human.name,
         meta={"format": f"retarget-{human.skeleton}"},
     )
-    report = ClipReport(len(human.keypoints_w), leading, dict(reasons), float(np.mean(locked)))
+    report = ClipReport(
+        len(human.keypoints_w), leading, dict(reasons), float(np.mean(locked)), rt.num_fallbacks
+    )
     return motion, report

@@ -145,10 +145,14 @@ class FrameChecks:
     """A keypoint moving faster than this between accepted frames is a teleport."""
     bone_tolerance: float = 0.35
     """A limb length off by more than this fraction of its first value is a broken skeleton."""
+    rebase_after_frames: int = 25
+    """After this many limb-length rejections in a row the limbs are measured anew."""
 
     def __post_init__(self) -> None:
         if self.max_speed_m_s <= 0 or not 0 < self.bone_tolerance < 1:
             raise ValueError("FrameChecks: max_speed_m_s > 0 and 0 < bone_tolerance < 1")
+        if self.rebase_after_frames < 1:
+            raise ValueError("FrameChecks.rebase_after_frames must be >= 1")
 
 
 @dataclass(frozen=True, kw_only=True)

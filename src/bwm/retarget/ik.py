@@ -4,8 +4,9 @@ Each frame (GMR's recipe, on bwm's own G1 model): scale the human by the height 
 it (`checks`), update the foot locks (`contact`), set the targets of position tasks on the
 keypoint points and orientation tasks on pelvis, torso, feet and hands, then run a few IK
 iterations starting from the previous frame's solution. The QP keeps the joints inside their
-limits and their speeds under the motors', and the soles above the floor (`FloorLimit`); a
-damping task and a weak pull towards the default pose keep the solution smooth and unique.
+limits and their speeds under the motors', the soles above the floor (`FloorLimit`) and the
+arms off the legs and body (`SelfCollisionLimit`); a damping task and a weak pull towards the
+default pose keep the solution smooth and unique.
 Frame t reads frames <= t only, so the same object runs offline over a file and live.
 """
 
