@@ -152,8 +152,9 @@ def serve_latency(human, height_m: float, seconds: float) -> dict:
                            "root_quat": q[3:7].tolist(),
                            "joint_pos": q[rm.joint_qpos_adr].tolist()})  # fmt: skip
     return {
-        "human": _serve_run(robot, height_m, human_msgs, seconds),
-        "robot": _serve_run(robot, height_m, robot_msgs, seconds),
+        "human, worker process": _serve_run(robot, height_m, human_msgs, seconds, True),
+        "human, server thread": _serve_run(robot, height_m, human_msgs, seconds, False),
+        "robot frames": _serve_run(robot, height_m, robot_msgs, seconds, False),
     }
 
 
@@ -164,7 +165,9 @@ def _ping_pong(frames: np.ndarray, n: int) -> np.ndarray:
     return frames[np.where(i < len(frames), i, period - i)]
 
 
-def _serve_run(robot, height_m: float, messages: list[dict], seconds: float) -> dict:
+def _serve_run(
+    robot, height_m: float, messages: list[dict], seconds: float, in_process: bool
+) -> dict:
     import json
     import threading
 
@@ -182,7 +185,7 @@ def _serve_run(robot, height_m: float, messages: list[dict], seconds: float) -> 
     model = BehaviorWorldModel(bwm_cpu_small()).eval()  # timing needs no skill
     plant = SimPlant(robot)
     plant.set_pose(plant.stand_qpos())
-    source = HumanSource(robot, human_height_m=height_m, port=0)
+    source = HumanSource(robot, human_height_m=height_m, port=0, in_process=in_process)
     probe = LatencyProbe(source)
     cfg = LoopCfg(max_duration_s=seconds)
     loop = LiveLoop(Controller(model, 3.0), source, plant, cfg, [probe])
@@ -201,11 +204,15 @@ def _serve_run(robot, height_m: float, messages: list[dict], seconds: float) -> 
     loop.close()
     source.close()
     plant.close()
-    lat_ms = 1e3 * np.array(probe.latencies_s[50:])  # after the loop's warm-up
+    spans_ms = 1e3 * np.array(probe.spans_s[50:])  # after the loop's warm-up
+    lat_ms = spans_ms[:, 2]
     return {
         "frames": len(lat_ms),
         "p50_ms": np.median(lat_ms),
         "p99_ms": np.percentile(lat_ms, 99),
+        "queued_p50_ms": np.median(spans_ms[:, 0]),
+        "queued_p99_ms": np.percentile(spans_ms[:, 0], 99),
+        "polled_p50_ms": np.median(spans_ms[:, 1]),
         "rejected": dict(source.stats.rejected),
         "overruns": report.overruns_after_warmup,
     }
@@ -301,10 +308,22 @@ def main() -> None:
             if cores is not None:  # the loop, the stream's thread and the client: all cores
                 os.sched_setaffinity(0, cores)
             lat = serve_latency(human, height, args.serve_s)
+            header = [
+                "stream",
+                "frames",
+                "to queued p50 / p99 (ms)",
+                "to polled p50 (ms)",
+                "to step end p50 (ms)",
+                "p99 (ms)",
+                "rejected",
+                "loop overruns",
+            ]
             rows = [
                 [
                     kind,
                     r["frames"],
+                    f"{r['queued_p50_ms']:.1f} / {r['queued_p99_ms']:.1f}",
+                    f"{r['polled_p50_ms']:.1f}",
                     f"{r['p50_ms']:.1f}",
                     f"{r['p99_ms']:.1f}",
                     r["rejected"] or "none",
@@ -312,12 +331,10 @@ def main() -> None:
                 ]
                 for kind, r in lat.items()
             ]
-            print(markdown_table(
-                ["stream", "frames", "arrival -> PD target p50 (ms)", "p99 (ms)", "rejected",
-                 "loop overruns"], rows,
-            ))  # fmt: skip
-            ratio = lat["human"]["p50_ms"] / lat["robot"]["p50_ms"]
-            print(f"human / robot stream, p50: {ratio:.2f}")
+            print(markdown_table(header, rows))  # fmt: skip
+            for kind in ("human, worker process", "human, server thread"):
+                ratio = lat[kind]["p50_ms"] / lat["robot frames"]["p50_ms"]
+                print(f"{kind} / robot frames, p50: {ratio:.2f}")
         if args.reference is not None:
             ours, ref, rows, link_rows = quality(human, height, args.reference)
             print(markdown_table(["measure", "bwm (causal)", "reference"], rows))

@@ -182,6 +182,7 @@ def serve(
     compile: bool = False,
     source: Literal["g1", "human"] = "g1",
     human_height_m: float = 1.75,
+    retarget_in: Literal["process", "thread"] = "process",
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -208,6 +209,8 @@ def serve(
         source: "human" also accepts `human_frame` messages (a human skeleton), retargeted to
             the robot live (docs/retargeting.md); "g1" takes robot frames only.
         human_height_m: The performer's standing height (with `--source human`).
+        retarget_in: Where human frames are retargeted: a worker process (the IK never holds
+            the loop's interpreter lock) or the stream's receiving thread.
     """
     from bwm.deploy.guard import BIND_FIX, check_bind, resolve_token
     from bwm.deploy.loop import LiveLoop
@@ -224,7 +227,12 @@ def serve(
             from bwm.deploy.human_source import HumanSource
 
             stream = HumanSource(
-                plant.robot, human_height_m=human_height_m, host=host, port=port, token=token
+                plant.robot,
+                human_height_m=human_height_m,
+                in_process=retarget_in == "process",
+                host=host,
+                port=port,
+                token=token,
             )
         else:
             stream = WebSocketSource(plant.robot.num_joints, host=host, port=port, token=token)
