@@ -38,6 +38,8 @@ def retarget(
         raise BwmInputError(None, "no input files", "pass one or more .npz, .pt or .bvh files")
     if height_m is not None and not 0.5 < height_m < 2.5:
         raise BwmInputError(None, f"--height-m {height_m}", "give the height in metres")
+    if not 1.0 <= fps <= 1000.0:
+        raise BwmInputError(None, f"--fps {fps}", "give a frame rate in Hz, e.g. 50")
     results = retarget_files(
         list(inputs),
         out,
