@@ -35,3 +35,22 @@ def test_retarget_writes_clips_manifest_and_report(g1, rt_model, tmp_path, capsy
     assert clip.fps == 50.0 and clip.num_frames == 30
     report = json.loads((out / "retarget_report.json").read_text())["files"]
     assert report[0]["error"] and report[1]["height_from"] == "file"
+
+
+def test_a_retargeted_clip_imports_and_annotates_like_any_other(g1, rt_model, tmp_path, capsys):
+    human = as_human(rt_model, standing_motion(g1, num_frames=40))
+    np.savez(
+        tmp_path / "take.npz",
+        global_joint_positions=human.keypoints_w,
+        height=1.32,
+        fps=50.0,
+        joint_names=np.array(ALL_KEYPOINTS),
+    )
+    out = tmp_path / "retargeted"
+    assert main(["retarget", str(tmp_path / "take.npz"), "--out", str(out), "--no-progress"]) == 0
+    corpus = tmp_path / "corpus"
+    assert main(["motion", "import", str(out / "take.npz"), "--out", str(corpus)]) == 0
+    manifest = corpus / "manifest.json"
+    assert main(["annotate", str(manifest), "--out", str(tmp_path / "terrain")]) == 0
+    assert "1 done, 0 skipped, 0 failed" in capsys.readouterr().out
+    assert load_corpus(manifest).clips[0].label == "flat"
