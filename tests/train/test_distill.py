@@ -102,9 +102,9 @@ def test_imitation_losses_are_the_mse_and_the_detached_gaussian_nll():
     log_std = torch.tensor([[0.0, math.log(2.0)]], requires_grad=True)
     target = torch.tensor([[1.0, 3.0]])
     mse, nll = imitation_losses(mean, log_std, target)
-    assert float(mse) == pytest.approx(1.0 + 4.0)
+    assert float(mse.detach()) == pytest.approx(1.0 + 4.0)
     want = 0.5 * 1.0 + (0.5 * 1.0 + math.log(2.0)) + math.log(2 * math.pi)
-    assert float(nll) == pytest.approx(want)
+    assert float(nll.detach()) == pytest.approx(want)
     nll.backward()
     assert mean.grad is None or torch.all(mean.grad == 0)
     assert log_std.grad is not None
