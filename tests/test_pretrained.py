@@ -26,3 +26,10 @@ def test_pretrained_acts_finitely_through_the_deployed_step():
     for _ in range(3):
         res = ctrl.step(torch.zeros(2, m.window_dim), torch.zeros(2, m.state_dim))
     assert res.action.shape == (2, m.action_dim) and torch.isfinite(res.action).all()
+
+
+def test_evaluation_accepts_the_alias():
+    from bwm.cli.eval_setup import policy_factory
+
+    policy = policy_factory(PRETRAINED, 3.0)(2)
+    assert policy.name.startswith("pretrained")

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, replace
 from functools import partial
-from pathlib import Path
 
 import numpy as np
 
-from bwm.checkpoint import load_network
+from bwm.checkpoint import load_network, resolve_checkpoint
 from bwm.errors import BwmInputError
 from bwm.eval.peers import get_peer, is_peer_name
 from bwm.eval.policy import HOLD, PeerActor, load_eval_policy
@@ -77,7 +76,7 @@ def policy_factory(spec: str, r_safe: float):
     or a checkpoint `bwm.checkpoint.load_network` cannot read.
     """
     if not is_peer(spec):
-        if not Path(spec).is_file():
+        if not resolve_checkpoint(spec).is_file():  # `pretrained` names the shipped one
             raise BwmInputError(
                 spec,
                 "neither `hold`, a peer tracker nor a checkpoint file",
