@@ -17,7 +17,7 @@ SRC = ROOT / "src" / "bwm"
 ARCHITECTURE = ROOT / "docs" / "architecture.md"
 
 FLOORS: tuple[tuple[str, ...], ...] = (
-    ("errors", "atomic", "openmp", "report"),
+    ("errors", "atomic", "openmp", "report", "parallel"),
     ("state", "tmath", "observations"),
     ("robots",),
     ("motion",),

@@ -12,23 +12,20 @@ SR fails a clip on any failed frame, and on the Fall split success means the las
 from __future__ import annotations
 
 import math
-import multiprocessing
-import os
 import warnings
 import zlib
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any, Protocol
 
 import torch
 from torch import Tensor
 
-from bwm.errors import BwmInputError
 from bwm.eval import metrics as mt
 from bwm.eval.config import EvalCfg
 from bwm.eval.policy import EvalActor
 from bwm.motion.corpus import Corpus
+from bwm.parallel import process_pool, ray_remote
 
 
 class EvalEnv(Protocol):
@@ -264,20 +261,13 @@ def evaluate(
         return _on_ray(args, workers)
     if workers == 1:
         return _evaluate_chunk(args[0])
-    # spawn, not fork: a forked child inherits torch's OpenMP pool mid-state and can hang.
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    # A fresh interpreter per worker: a forked child inherits torch's OpenMP pool mid-state.
+    with process_pool(workers) as pool:
         return [row for rows in pool.map(_evaluate_chunk, args) for row in rows]
 
 
 def _on_ray(args: list[tuple], workers: int) -> list[dict]:
-    try:
-        import ray
-    except ImportError:
-        raise BwmInputError(
-            "--backend ray", "Ray is not installed", "pip install 'bwm[ray]'"
-        ) from None
-    if not ray.is_initialized():
-        cluster = os.environ.get("RAY_ADDRESS")
-        ray.init(address=cluster, include_dashboard=False, num_cpus=None if cluster else workers)
-    remote = ray.remote(num_cpus=1)(_evaluate_chunk)
+    import ray
+
+    remote = ray_remote(_evaluate_chunk, workers)
     return [row for rows in ray.get([remote.remote(a) for a in args]) for row in rows]

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from bwm.atomic import atomic_write_text
 from bwm.errors import BwmInputError
 from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
+from bwm.parallel import process_pool
 from bwm.retarget.config import RetargetConfig
 
 REPORT_NAME = "retarget_report.json"
@@ -141,7 +141,7 @@ def retarget_files(
             results.append(retarget_file(*a))
             bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
+        with process_pool(workers, initializer=_one_thread) as pool:
             for result in pool.map(retarget_file, *zip(*args, strict=True)):
                 results.append(result)
                 bar.update()

@@ -12,16 +12,16 @@ import json
 import os
 import traceback
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, replace
 from functools import cache
-from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 
 from bwm.atomic import atomic_write_text
 from bwm.errors import BwmInputError
 from bwm.motion.corpus import Corpus, save_corpus
 from bwm.motion.io import read_motion
+from bwm.parallel import process_pool, ray_remote
 from bwm.report import markdown_table
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
@@ -119,26 +119,13 @@ def _local(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
     if workers <= 1:
         yield from (annotate_clip(j, cfg, robot) for j in jobs)
         return
-    with ProcessPoolExecutor(
-        workers, mp_context=_pool_context(), initializer=_robot_model, initargs=(robot,)
+    # A fork server that has imported the pipeline once: spawned workers would import NumPy,
+    # SciPy, scikit-learn, MuJoCo and bwm each (about 1.3 s of CPU, as long as a few clips).
+    with process_pool(
+        workers, ["bwm.terrain.corpus_run"], initializer=_robot_model, initargs=(robot,)
     ) as pool:
         futures = [pool.submit(annotate_clip, j, cfg, robot) for j in longest_first(jobs)]
         yield from (f.result() for f in as_completed(futures))
-
-
-def _pool_context():
-    """A fork server that has imported the pipeline once, where the platform has one.
-
-    Spawned workers import NumPy, SciPy, scikit-learn, MuJoCo and bwm each (about 1.3 s of
-    CPU per worker, as long as annotating a few clips); forks of the server start at once.
-    The server is a fresh interpreter, so nothing of the caller (torch's OpenMP pool, a
-    progress-bar thread) is forked.
-    """
-    if "forkserver" not in get_all_start_methods():
-        return get_context("spawn")
-    ctx = get_context("forkserver")
-    ctx.set_forkserver_preload(["bwm.terrain.corpus_run"])
-    return ctx
 
 
 def longest_first(jobs: list[ClipJob]) -> list[ClipJob]:
@@ -152,19 +139,9 @@ def longest_first(jobs: list[ClipJob]) -> list[ClipJob]:
 
 
 def _ray(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
-    try:
-        import ray
-    except ImportError:
-        raise BwmInputError(
-            "--backend ray", "Ray is not installed", "pip install 'bwm[ray]'"
-        ) from None
-    if not ray.is_initialized():
-        ray.init(
-            address=os.environ.get("RAY_ADDRESS"),
-            include_dashboard=False,
-            num_cpus=None if os.environ.get("RAY_ADDRESS") else workers,
-        )
-    remote = ray.remote(num_cpus=1)(annotate_clip)
+    import ray
+
+    remote = ray_remote(annotate_clip, workers)
     pending = [remote.remote(j, cfg, robot) for j in longest_first(jobs)]
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
