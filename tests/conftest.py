@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch._dynamo  # noqa: F401  (see below)
 
 from bwm.errors import BwmInputError
 from bwm.motion.motion import Motion
 from bwm.robots import Robot, get_robot
 from bwm.robots.model import RobotModel
+
+# torch._dynamo (imported by the first optimizer or torch.compile) loads triton's LLVM; loaded
+# late in a process that already ran the live-server tests (threads, websockets, mink's QP
+# solver), that load crashed the interpreter (SIGSEGV in triton's module init). Importing it
+# first, once, keeps the whole suite in one healthy process.
 
 
 @pytest.fixture(scope="session")

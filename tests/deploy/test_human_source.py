@@ -135,7 +135,7 @@ def test_serve_source_human_drives_the_policy(
 
     from websockets.sync.client import connect
 
-    from bwm.cli.play import serve
+    from bwm.cli.play import LiveOptions, serve
 
     _, kp = capture
     with socket.socket() as s:
@@ -146,7 +146,7 @@ def test_serve_source_human_drives_the_policy(
     args = {
         "port": port,
         "viewer_port": None,
-        "duration_s": 2.5,
+        "live": LiveOptions(duration_s=2.5),
         "source": "human",
         "human_height_m": 1.32,
     }

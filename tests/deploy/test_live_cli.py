@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from bwm.cli.play import play
+from bwm.cli.play import LiveOptions, play
 
 
 @pytest.mark.samples
@@ -17,7 +17,7 @@ def test_play_a_sample_prints_stage_timings(
 
     clip = samples.path(samples.clips[0].motion)
     monkeypatch.setattr(sys, "stdin", io.StringIO("2.0\n"))
-    assert play(checkpoint_path, motion=clip, duration_s=2.0) == 0
+    assert play(checkpoint_path, motion=clip, live=LiveOptions(duration_s=2.0)) == 0
     out = capsys.readouterr().out
     assert "p50 ms" in out and "p99 ms" in out
     for stage in (
@@ -47,7 +47,10 @@ def test_play_records_a_video(
         pytest.skip(str(exc))
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))
     out = tmp_path / "play.mp4"
-    assert play(checkpoint_path, motion=standing_file, duration_s=0.3, record=out) == 0
+    assert (
+        play(checkpoint_path, motion=standing_file, live=LiveOptions(duration_s=0.3), record=out)
+        == 0
+    )
     assert out.is_file() and out.stat().st_size > 0
     assert f"wrote {out}" in capsys.readouterr().out
 
@@ -69,7 +72,7 @@ def test_serve_runs_a_stream_and_reports(checkpoint_path, capsys, monkeypatch, o
         port = s.getsockname()[1]
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))
     result = {}
-    args = {"port": port, "viewer_port": None, "duration_s": 2.5}
+    args = {"port": port, "viewer_port": None, "live": LiveOptions(duration_s=2.5)}
     thread = threading.Thread(target=lambda: result.update(rc=serve(checkpoint_path, **args)))
     thread.start()
     g1 = get_robot("g1")
@@ -96,3 +99,20 @@ def test_serve_runs_a_stream_and_reports(checkpoint_path, capsys, monkeypatch, o
     assert result == {"rc": 0}
     assert "running: policy running" in out and "hold: stream stopped" in out
     assert "p99 ms" in out
+
+
+def test_play_and_serve_take_the_same_live_options(capsys):
+    import dataclasses
+
+    import pytest
+
+    from bwm.cli import main
+
+    flags = {f"--{f.name.replace('_', '-')}" for f in dataclasses.fields(LiveOptions)}
+    for command in ("play", "serve"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = capsys.readouterr().out
+        assert all(flag in text for flag in flags), command
+    with pytest.raises(ValueError, match="rt_priority"):
+        LiveOptions(rt_priority=120)

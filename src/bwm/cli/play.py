@@ -3,11 +3,50 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 from bwm.errors import BwmInputError
 from bwm.filter import R_SAFE
+
+
+@dataclass(frozen=True, kw_only=True)
+class LiveOptions:
+    """What `bwm play` and `bwm serve` share: the policy's radius, the robot, the loop's budget."""
+
+    r_safe: float = R_SAFE
+    """Initial safety radius (type a number while running to change it; inf: filter off)."""
+    robot: str = "g1"
+    """Robot the policy drives."""
+    duration_s: float | None = None
+    """Stop after this many seconds (default: the end of the motion, or Ctrl-C)."""
+    lookahead_frames: int = 10
+    """Frames between the newest received (or replayed) frame and the one the robot plays."""
+    threads: int = 1
+    """Torch threads (1: the one-core deployment budget)."""
+    cpu: int | None = None
+    """Pin the whole process to this CPU core (default: let the OS schedule it)."""
+    rt_priority: int | None = None
+    """Run the loop under SCHED_FIFO at this priority (1-99; needs root), so other work on the
+    machine cannot preempt it (default: normal scheduling)."""
+    compile: bool = False
+    """Compile the step with torch.compile before the loop starts (about 25% less time per
+    step on a CPU; the first compile takes 20-45 s)."""
+
+    def __post_init__(self) -> None:
+        if self.threads < 1 or self.lookahead_frames < 0:
+            raise ValueError("threads must be >= 1 and lookahead_frames >= 0")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ValueError(f"duration_s must be positive, not {self.duration_s}")
+        if self.rt_priority is not None and not 1 <= self.rt_priority <= 99:
+            raise ValueError(f"rt_priority must be in 1..99, not {self.rt_priority}")
+
+
+Live = Annotated[LiveOptions, tyro.conf.OmitArgPrefixes]
+"""The shared options as flat flags (`--r-safe`, `--duration-s`, ...)."""
 
 
 def _pin(cpu: int | None, rt_priority: int | None) -> None:
@@ -25,7 +64,7 @@ def _pin(cpu: int | None, rt_priority: int | None) -> None:
             ) from None
 
 
-def _setup(checkpoint: Path, robot: str, r_safe: float, threads: int, compile: bool = False):
+def _setup(checkpoint: Path, live: LiveOptions):
     import torch
 
     from bwm.controller import Controller
@@ -34,20 +73,22 @@ def _setup(checkpoint: Path, robot: str, r_safe: float, threads: int, compile: b
     from bwm.robots import get_robot
 
     # One core for the whole loop: intra-op threads only add scheduling jitter at batch 1.
-    torch.set_num_threads(threads)
+    torch.set_num_threads(live.threads)
     model = load_bwm(checkpoint)
-    controller = Controller(model, r_safe, compile=compile)
-    if compile:
+    controller = Controller(model, live.r_safe, compile=live.compile)
+    if live.compile:
         print("compiling the step (20-45 s the first time, cached after)", flush=True)
         controller.warm_up()
-    return controller, SimPlant(get_robot(robot))
+    return controller, SimPlant(get_robot(live.robot))
 
 
-def _loop_cfg(duration_s: float | None, lookahead_frames: int):
+def _loop_cfg(live: LiveOptions):
     from bwm.deploy.loop import LoopCfg
     from bwm.deploy.window import WindowCfg
 
-    return LoopCfg(max_duration_s=duration_s, window=WindowCfg(lookahead_frames=lookahead_frames))
+    return LoopCfg(
+        max_duration_s=live.duration_s, window=WindowCfg(lookahead_frames=live.lookahead_frames)
+    )
 
 
 class _ModeAnnouncer:
@@ -96,46 +137,32 @@ def play(
     checkpoint: Path,
     /,
     motion: Path,
+    live: Live = LiveOptions(),
     record: Path | None = None,
-    r_safe: float = R_SAFE,
     terrain: Path | None = None,
-    robot: str = "g1",
-    duration_s: float | None = None,
-    lookahead_frames: int = 10,
     viewer_port: int | None = None,
     csv_fps: float = 30.0,  # bwm.motion.io.LAFAN_CSV_FPS (a literal keeps --help import-free)
-    threads: int = 1,
-    cpu: int | None = None,
-    rt_priority: int | None = None,
-    compile: bool = False,
 ) -> int:
     """Replay a motion file through the policy in real time and print stage timings.
 
     Args:
         checkpoint: A checkpoint written by `bwm train --policy bwm`.
         motion: Any motion file the readers accept (.npz, .csv, .pkl).
+        live: Options `bwm serve` shares (radius, robot, duration, threads, pinning).
         record: Also write an MP4 of the rollout with the reference ghost (rendered after).
-        r_safe: Initial safety radius (change it while running by typing a number).
         terrain: Terrain boxes (.json) the motion was annotated with.
-        robot: Robot the policy drives.
-        duration_s: Stop after this many seconds (default: the end of the motion).
-        lookahead_frames: Frames the replay runs ahead of the robot.
         viewer_port: Also serve the web viewer on this port.
         csv_fps: Frame rate of a .csv motion (the LAFAN1-G1 convention is 30).
-        threads: Torch threads (1: the one-core deployment budget).
-        cpu: Pin the whole process to this CPU core (default: let the OS schedule it).
-        rt_priority: Run the loop under SCHED_FIFO at this priority (1-99; needs root), so
-            other work on the machine cannot preempt it (default: normal scheduling).
-        compile: Compile the step with torch.compile before the loop starts (about 25% less
-            time per step on a CPU; the first compile takes 20-45 s).
     """
     from bwm.deploy.loop import LiveLoop
     from bwm.deploy.render import QposRecorder, render_rollout
     from bwm.deploy.sources import FileSource
 
-    controller, plant = _setup(checkpoint, robot, r_safe, threads, compile)
+    controller, plant = _setup(checkpoint, live)
     names = plant.robot.joint_names
-    source = FileSource.from_file(motion, names, csv_fps=csv_fps, lookahead_frames=lookahead_frames)
+    source = FileSource.from_file(
+        motion, names, csv_fps=csv_fps, lookahead_frames=live.lookahead_frames
+    )
     if terrain is not None:
         from bwm.terrain.box import load_terrain
 
@@ -145,8 +172,8 @@ def play(
     plant.start_on(m)
     recorder = QposRecorder()
     observers = [recorder] if record is not None else []
-    loop = LiveLoop(controller, source, plant, _loop_cfg(duration_s, lookahead_frames), observers)
-    _pin(cpu, rt_priority)
+    loop = LiveLoop(controller, source, plant, _loop_cfg(live), observers)
+    _pin(live.cpu, live.rt_priority)
     print(f"playing {motion} ({m.num_frames} frames, {m.duration_s:.1f} s) at 50 Hz")
     _run(loop, viewer_port, "127.0.0.1")
     if record is not None:
@@ -167,19 +194,12 @@ def play(
 def serve(
     checkpoint: Path,
     /,
+    live: Live = LiveOptions(),
     port: int = 8765,
     viewer_port: int | None = 8080,
     host: str = "127.0.0.1",
     token: str | None = None,
     viewer_host: str = "127.0.0.1",
-    r_safe: float = R_SAFE,
-    robot: str = "g1",
-    duration_s: float | None = None,
-    lookahead_frames: int = 10,
-    threads: int = 1,
-    cpu: int | None = None,
-    rt_priority: int | None = None,
-    compile: bool = False,
     source: Literal["g1", "human"] = "g1",
     human_height_m: float = 1.75,
     retarget_in: Literal["process", "thread"] = "process",
@@ -188,6 +208,7 @@ def serve(
 
     Args:
         checkpoint: A checkpoint written by `bwm train --policy bwm`.
+        live: Options `bwm play` shares (radius, robot, duration, threads, pinning).
         port: WebSocket port the command stream connects to.
         viewer_port: Web viewer port (None: no viewer).
         host: Address the command stream binds (loopback by default; a LAN address to accept
@@ -196,16 +217,6 @@ def serve(
             default: $BWM_SERVE_TOKEN. Required when `host` is not loopback.
         viewer_host: Address the viewer binds. It has no token and its slider changes R_safe:
             open it beyond loopback only on a network you trust.
-        r_safe: Initial safety radius.
-        robot: Robot the policy drives.
-        duration_s: Stop after this many seconds (default: until Ctrl-C).
-        lookahead_frames: Frames the robot plays behind the newest received one.
-        threads: Torch threads.
-        cpu: Pin the whole process to this CPU core (default: let the OS schedule it).
-        rt_priority: Run the loop under SCHED_FIFO at this priority (1-99; needs root), so
-            other work on the machine cannot preempt it (default: normal scheduling).
-        compile: Compile the step with torch.compile before the loop starts (about 25% less
-            time per step on a CPU; the first compile takes 20-45 s).
         source: "human" also accepts `human_frame` messages (a human skeleton), retargeted to
             the robot live (docs/retargeting.md); "g1" takes robot frames only.
         human_height_m: The performer's standing height (with `--source human`).
@@ -221,7 +232,7 @@ def serve(
         check_bind(host, token)  # before loading anything
     except ValueError as exc:
         raise BwmInputError("--host", str(exc), BIND_FIX) from None
-    controller, plant = _setup(checkpoint, robot, r_safe, threads, compile)
+    controller, plant = _setup(checkpoint, live)
     try:
         if source == "human":
             from bwm.deploy.human_source import HumanSource
@@ -241,8 +252,8 @@ def serve(
             f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
         ) from None
     plant.set_pose(plant.stand_qpos())
-    loop = LiveLoop(controller, stream, plant, _loop_cfg(duration_s, lookahead_frames))
-    _pin(cpu, rt_priority)
+    loop = LiveLoop(controller, stream, plant, _loop_cfg(live))
+    _pin(live.cpu, live.rt_priority)
     greeting = ", clients send the token first" if token else ""
     print(f"command stream: {stream.url} (idle until frames arrive{greeting})")
     _run(loop, viewer_port, viewer_host)
