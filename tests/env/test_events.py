@@ -9,7 +9,7 @@ N, NV = 8, 35
 
 
 class FakeSim:
-    """Records what the events write; the state is at rest, upright."""
+    """Records what the events write by mask (as env ids); the state is at rest, upright."""
 
     def __init__(self):
         self.qpos = torch.zeros(N, 36)
@@ -17,11 +17,15 @@ class FakeSim:
         self.qvel = torch.zeros(N, NV)
         self.pushes, self.wrenches = [], []
 
-    def set_state(self, ids, qpos, qvel):
-        self.pushes.append((ids.clone(), qvel.clone()))
+    def set_velocity(self, mask, qvel):
+        assert mask.dtype == torch.bool and qvel.shape == (N, NV)
+        if mask.any():
+            self.pushes.append((mask.nonzero().squeeze(-1), qvel[mask]))
 
-    def set_external_wrench(self, ids, bodies, force, torque):
-        self.wrenches.append((ids.clone(), force.clone(), torque.clone()))
+    def set_external_wrench(self, mask, bodies, force, torque):
+        assert mask.dtype == torch.bool and force.shape == torque.shape == (N, 3, 3)
+        if mask.any():
+            self.wrenches.append((mask.nonzero().squeeze(-1), force[mask], torque[mask]))
 
 
 def _fire_steps(records, env):

@@ -3,6 +3,10 @@
 It holds per-environment counters and histories and calls the pure functions of
 `observations`, `rewards`, `terminations`, `randomization`, `sampling` and `fallen`; the physics
 is a `bwm.sim.Sim` (MuJoCo C or MuJoCo Warp). One `step` is one 50 Hz control period.
+
+A training step never waits for the device: every draw is made on a generator on the env's
+device, and events and resets are computed for all environments and applied where due
+(`torch.where` on masks, masked simulator writes), so no step asks which environments are due.
 """
 
 from __future__ import annotations
@@ -56,7 +60,7 @@ class TrackingEnv:
     ) -> None:
         self.cfg, self.num_envs, self.device = cfg, num_envs, torch.device(device)
         self.robot = get_robot(robot) if isinstance(robot, str) else robot
-        self.gen = torch.Generator().manual_seed(seed)
+        self.gen = torch.Generator(device=self.device).manual_seed(seed)
         self._seed = seed
         self.scene = SceneModel.build(self.robot, cfg.scene)
         self.sim = make_sim(
@@ -99,6 +103,7 @@ class TrackingEnv:
         )
         self._scale = torch.tensor(r.action_scale, dtype=torch.float32, device=dev)
         self._wrench_bodies = torch.as_tensor(info.body_ids((r.torso_body, *r.wrist_bodies)))
+        self._window_offsets = torch.arange(self.cfg.observations.window_frames, device=dev) + 1
         self._dt = self.cfg.scene.control_dt_s
         self._max_steps = (
             None
@@ -144,18 +149,23 @@ class TrackingEnv:
 
     @property
     def fallen_bank(self) -> FallenBank:
-        """The settled fallen poses, built on first use."""
+        """The settled fallen poses (on the env's device), built on first use."""
         if self._bank is None:
-            self._bank = FallenBank.build(self.scene, self.cfg.fallen, self._seed)
+            bank = FallenBank.build(self.scene, self.cfg.fallen, self._seed)
+            self._bank = bank.to(self.device)
         return self._bank
+
+    @property
+    def _fallen_starts(self) -> bool:
+        """Whether training episodes may start fallen (fixed by the config)."""
+        return self._randomize and self.cfg.fallen.fraction > 0
 
     # Public API ---------------------------------------------------------------------------
     @torch.no_grad()
     def reset(self) -> Observation:
         """Reset every environment onto freshly sampled clips; return the first observation."""
-        ids = torch.arange(self.num_envs, device=self.device)
-        clips, starts = self.sampler.sample(self.num_envs)
-        self._reset_envs(ids, clips, starts, self._draw_fallen(clips))
+        every = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self._resample(every)
         return self._observe(self._robot_state())
 
     @torch.no_grad()
@@ -171,9 +181,14 @@ class TrackingEnv:
         With `fallen` (bool or (B,) bool) the env starts from a fallen pose under the reference's
         start, as the Fall split needs. Returns the observation of all environments.
         """
-        env_ids = env_ids.to(self.device)
-        fallen_t = torch.as_tensor(fallen, device=self.device).expand(len(env_ids)).clone()
-        self._reset_envs(env_ids, clip_ids.to(self.device), start_frames.to(self.device), fallen_t)
+        ids = env_ids.to(self.device)
+        mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        mask[ids] = True
+        fallen_b = torch.as_tensor(fallen, device=self.device).expand(len(ids))
+        full = lambda cur, new: cur.clone().index_copy_(0, ids, new.to(cur))  # noqa: E731
+        fallen_n = full(torch.zeros_like(mask), fallen_b)
+        clips, starts = full(self.clip, clip_ids), full(self.frame, start_frames)
+        self._reset_envs(mask, clips, starts, fallen_n, bool(fallen_n.any()))
         return self._observe(self._robot_state())
 
     def set_fallen_curriculum(self, max_inclination_rad: float) -> None:
@@ -215,13 +230,11 @@ class TrackingEnv:
         done = info["done"]
         self.episode_start = torch.zeros_like(done)
         if self.cfg.auto_reset:
-            ids = done.nonzero().squeeze(-1)
-            if ids.numel():
-                clips, starts = self.sampler.sample(len(ids))
-                self._reset_envs(ids, clips, starts, self._draw_fallen(clips))
-                robot = self._robot_state()
-                ref = self.lib.state(self.lib.global_frames(self.clip, self.frame))
-                robot_b = rw.in_root_frame(robot)
+            # Every step, whatever `done` holds: resampled where done, unchanged elsewhere.
+            self._resample(done)
+            robot = self._robot_state()
+            ref = self.lib.state(self.lib.global_frames(self.clip, self.frame))
+            robot_b = rw.in_root_frame(robot)
         self.events.mask()
         return self._observe(robot, action, ref, robot_b), reward, done, info
 
@@ -246,49 +259,66 @@ class TrackingEnv:
         self.sim.close()
 
     # Internals ----------------------------------------------------------------------------
-    def _draw_fallen(self, clips: torch.Tensor) -> torch.Tensor:
-        flat = ~self.lib.is_terrain[clips]
-        if not self._randomize or self.cfg.fallen.fraction <= 0:
-            return torch.zeros_like(flat)
-        u = rnd.uniform(self.gen, (len(clips),), (0.0, 1.0), self.device)
-        return flat & (u < self.cfg.fallen.fraction)
+    def _resample(self, mask: torch.Tensor) -> None:
+        """Fresh clips, start frames and fallen draws for every env; applied where `mask`."""
+        clips, starts = self.sampler.sample(self.num_envs)
+        fallen = torch.zeros_like(mask)
+        if self._fallen_starts:
+            u = rnd.uniform(self.gen, (self.num_envs,), (0.0, 1.0), self.device)
+            fallen = ~self.lib.is_terrain[clips] & (u < self.cfg.fallen.fraction)
+        self._reset_envs(mask, clips, starts, fallen, self._fallen_starts)
 
     def _reset_envs(
-        self, ids: torch.Tensor, clips: torch.Tensor, starts: torch.Tensor, fallen: torch.Tensor
+        self,
+        mask: torch.Tensor,
+        clips: torch.Tensor,
+        starts: torch.Tensor,
+        fallen: torch.Tensor,
+        place: bool,
     ) -> None:
+        """Start new episodes where `mask` (N,); clips, starts, fallen (N,) hold every env's.
+
+        `place` (a host bool, fixed by the config) says whether fallen poses are drawn at all.
+        """
         g = self.lib.global_frames(clips, starts)
         starts = g - self.lib.clip_start[clips]
-        qpos, qvel = self.lib.qpos[g].clone(), self.lib.qvel[g].clone()
+        qpos, qvel = self.lib.qpos[g], self.lib.qvel[g]
         if self._randomize:
             qpos = rnd.reset_noise(
                 qpos, self._jq, self._hard_limits, self.cfg.randomization, self.gen
             )
-        if fallen.any():
-            f = fallen.nonzero().squeeze(-1)
-            bank = self.fallen_bank.sample(len(f), self.fallen_max_inclination_rad, self.gen)
-            yaw = rnd.uniform(self.gen, (len(f),), (-torch.pi, torch.pi), self.device)
-            qpos[f] = place_fallen(bank.to(self.device), qpos[f, 0:2], yaw)
-            qvel[f] = 0.0
+        fallen = fallen & mask
+        if place:
+            bank = self.fallen_bank.sample(self.num_envs, self.fallen_max_inclination_rad, self.gen)
+            yaw = rnd.uniform(self.gen, (self.num_envs,), (-torch.pi, torch.pi), self.device)
+            placed = place_fallen(bank, qpos[:, 0:2], yaw)
+            qpos = torch.where(fallen[:, None], placed, qpos)
+            qvel = torch.where(fallen[:, None], torch.zeros_like(qvel), qvel)
         # Boxes are rebuilt at resample only, and only where terrain comes or goes
         # (flat to flat keeps every slot parked).
-        rebuild = (
-            self.lib.is_terrain[clips] | self.lib.is_terrain[self.clip[ids]] | self._fresh[ids]
+        terrain = self.lib.is_terrain
+        rebuild = mask & (terrain[clips] | terrain[self.clip] | self._fresh)
+        lib = self.lib
+        self.sim.set_boxes(
+            rebuild, lib.box_centers[clips], lib.box_quats[clips], lib.box_half[clips]
         )
-        if rebuild.any():
-            b, c = ids[rebuild], clips[rebuild]
-            self.sim.set_boxes(
-                b, self.lib.box_centers[c], self.lib.box_quats[c], self.lib.box_half[c]
-            )
-            self._fresh[b] = False
-        self.sim.set_state(ids, qpos, qvel)
-        self.clip[ids], self.frame[ids], self.episode_steps[ids] = clips, starts, 0
-        self.fallen_start[ids], self.recovering[ids] = fallen, fallen
-        self.episode_start[ids] = True
-        self.prev_action[ids] = 0.0
-        self.prev_joint_vel[ids] = qvel[:, self._jd]
-        self.proprio_hist[ids] = 0.0
-        self.action_hist[ids] = 0.0
-        self.events.redraw_mask(ids)
+        self._fresh = self._fresh & ~rebuild
+        self.sim.set_state(mask, qpos, qvel)
+        where = lambda new, cur: torch.where(  # noqa: E731
+            mask.reshape(-1, *([1] * (cur.dim() - 1))), new, cur
+        )
+        self.clip, self.frame = where(clips, self.clip), where(starts, self.frame)
+        self.episode_steps = where(torch.zeros_like(self.episode_steps), self.episode_steps)
+        self.fallen_start, self.recovering = (
+            where(fallen, self.fallen_start),
+            where(fallen, self.recovering),
+        )
+        self.episode_start = self.episode_start | mask
+        self.prev_action = where(torch.zeros_like(self.prev_action), self.prev_action)
+        self.prev_joint_vel = where(qvel[:, self._jd], self.prev_joint_vel)
+        self.proprio_hist = where(torch.zeros_like(self.proprio_hist), self.proprio_hist)
+        self.action_hist = where(torch.zeros_like(self.action_hist), self.action_hist)
+        self.events.redraw_mask(mask)
 
     def _robot_state(self) -> TrackState:
         xpos, cvel = self.sim.xpos, self.sim.cvel
@@ -372,8 +402,7 @@ class TrackingEnv:
         ref_now: TrackState | None = None,
         robot_b=None,
     ) -> Observation:
-        w = self.cfg.observations.window_frames
-        local = self.frame[:, None] + 1 + torch.arange(w, device=self.device)
+        local = self.frame[:, None] + self._window_offsets
         g = self.lib.global_frames(self.clip, local)
         root = self.idx.root
         clean = reference_window_from_static(

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from bwm.env.config import FallenCfg
+from bwm.env.randomization import sample_categorical
 from bwm.env.tmath import quat_apply, quat_mul, yaw_quat
 from bwm.sim.kinematics import SceneKinematics
 from bwm.sim.scene import SceneModel
@@ -90,16 +91,20 @@ class FallenBank:
             torch.as_tensor(trunk_inclination(torso_quat), dtype=torch.float32),
         )
 
+    def to(self, device: torch.device | str) -> FallenBank:
+        """The bank on `device`."""
+        return FallenBank(self.qpos.to(device), self.inclination_rad.to(device))
+
     def sample(self, n: int, max_inclination_rad: float, gen: torch.Generator) -> torch.Tensor:
         """N bank rows (n, nq) with settled inclination under the curriculum ceiling.
 
-        When no pose is that upright, the most upright pose is used.
+        When no pose is that upright, the most upright pose is used. Draws on `gen`'s device
+        without a host synchronisation.
         """
-        ok = (self.inclination_rad <= max_inclination_rad).float()
-        fallback = torch.zeros_like(ok)
-        fallback[self.inclination_rad.argmin()] = 1.0
-        w = torch.where(ok.sum() > 0, ok, fallback)
-        return self.qpos[torch.multinomial(w, n, replacement=True, generator=gen)]
+        ok = self.inclination_rad <= max_inclination_rad
+        most_upright = self.inclination_rad == self.inclination_rad.min()
+        w = torch.where(ok.any(), ok, most_upright).float()
+        return self.qpos[sample_categorical(w, n, gen)]
 
 
 def place_fallen(qpos: torch.Tensor, xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,9 @@
 """Domain randomization of paper Table 2: samplers (pure) and the writes into the simulator.
 
 Startup quantities are drawn once per environment when the environment is built; pushes,
-wrist/torso wrenches and the root-translation mask are redrawn at their intervals.
+wrist/torso wrenches and the root-translation mask are redrawn at their intervals. Every draw is
+made by the generator it is given, on that generator's device (a CUDA generator draws on the
+GPU: nothing is copied from the host per step).
 MuJoCo has one Coulomb coefficient per contact, so of the two Table 2 friction draws the
 dynamic one is what the robot geoms get (the static draw is kept for logging); robot geoms
 have contact priority, so their coefficient is the contact's. MuJoCo has no restitution
@@ -29,9 +31,22 @@ def uniform(
     bounds: tuple[float, float],
     device: torch.device | str = "cpu",
 ) -> torch.Tensor:
-    """Uniform draws in [low, high) of `shape`, made on the CPU generator, moved to `device`."""
+    """Uniform draws in [low, high) of `shape`, made on `gen`'s device, then on `device`."""
     lo, hi = bounds
-    return (lo + (hi - lo) * torch.rand(shape, generator=gen)).to(device)
+    u = torch.rand(shape, generator=gen, device=gen.device)
+    return (lo + (hi - lo) * u).to(device)
+
+
+def sample_categorical(weights: torch.Tensor, n: int, gen: torch.Generator) -> torch.Tensor:
+    """N indices (n,) drawn with probabilities proportional to `weights` (C,), by inverse CDF.
+
+    Zero-weight entries are never drawn. Unlike `torch.multinomial` it checks nothing on the
+    device, so it never makes the host wait for a GPU.
+    """
+    cdf = torch.cumsum(weights, 0)
+    u = torch.rand(n, generator=gen, device=gen.device).to(weights.device)
+    idx = torch.searchsorted(cdf, u * cdf[-1:], right=True)
+    return idx.clamp_max(len(weights) - 1)
 
 
 def interval_steps(
@@ -77,11 +92,15 @@ class StartupDraws:
     joint_default_offset_rad: torch.Tensor
     """(N, J)."""
 
+    def cpu(self) -> StartupDraws:
+        """The same draws as CPU tensors."""
+        return StartupDraws(**{k: v.cpu() for k, v in vars(self).items()})
+
 
 def sample_startup(
     n: int, num_joints: int, cfg: RandomizationCfg, gen: torch.Generator
 ) -> StartupDraws:
-    """Draw every startup quantity for n environments (CPU tensors)."""
+    """Draw every startup quantity for n environments (CPU tensors: written once, at build)."""
     com = torch.cat(
         [uniform(gen, (n, 1), cfg.torso_com_x_m), uniform(gen, (n, 2), cfg.torso_com_yz_m)], -1
     )
@@ -92,7 +111,7 @@ def sample_startup(
         mass_scale=uniform(gen, (n, 3), cfg.wrist_torso_mass_scale),
         torso_com_offset_m=com,
         joint_default_offset_rad=uniform(gen, (n, num_joints), cfg.joint_default_offset_rad),
-    )
+    ).cpu()
 
 
 def apply_startup(
@@ -128,7 +147,10 @@ def apply_startup(
 def sample_push(
     n: int, cfg: RandomizationCfg, gen: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Root velocity kicks: linear (n, 3) and angular (n, 3), world frame (paper Table 2)."""
+    """Root velocity kicks: linear (n, 3) and angular (n, 3), world frame (paper Table 2).
+
+    On `gen`'s device.
+    """
     lin = torch.cat(
         [uniform(gen, (n, 2), cfg.push_lin_xy_m_s), uniform(gen, (n, 1), cfg.push_lin_z_m_s)], -1
     )
@@ -155,7 +177,7 @@ def pushed_qvel(
 def sample_wrench(
     n: int, num_bodies: int, cfg: RandomizationCfg, gen: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Persistent forces (n, B, 3) and torques (n, B, 3) on the wrists and torso."""
+    """Persistent forces (n, B, 3) and torques (n, B, 3) on the wrists and torso, on `gen`."""
     return (
         uniform(gen, (n, num_bodies, 3), cfg.force_n),
         uniform(gen, (n, num_bodies, 3), cfg.torque_nm),

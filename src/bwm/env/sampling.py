@@ -19,6 +19,7 @@ import torch
 
 from bwm.env.config import SamplingCfg
 from bwm.env.observations import window_static_blocks
+from bwm.env.randomization import sample_categorical
 from bwm.env.rewards import in_root_frame
 from bwm.env.state import TrackState
 from bwm.env.tmath import body_velocity_w
@@ -234,22 +235,22 @@ class MotionSampler:
     def __init__(self, lib: MotionLibrary, cfg: SamplingCfg, generator: torch.Generator) -> None:
         """Freeze the clip weights of `lib` under `cfg`."""
         self.lib, self.cfg, self.gen = lib, cfg, generator
-        self.weights = torch.as_tensor(clip_weights(lib.labels, cfg), dtype=torch.float32)
+        self.weights = torch.as_tensor(
+            clip_weights(lib.labels, cfg), dtype=torch.float32, device=lib.clip_len.device
+        )
         self._min_remaining = round(cfg.min_remaining_s / lib.control_dt_s)
 
     def set_weights(self, weights: torch.Tensor) -> None:
         """New clip weights (C,), for the next epoch only: call between epochs, never inside."""
         if weights.shape != self.weights.shape or (weights < 0).any() or weights.sum() <= 0:
             raise ValueError(f"need {tuple(self.weights.shape)} non-negative weights, not all 0")
-        self.weights = (weights / weights.sum()).to(torch.float32).cpu()
+        self.weights = (weights / weights.sum()).to(self.weights)
 
     def sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Clip ids (n,) and local start frames (n,) on the library's device."""
-        device = self.lib.clip_len.device
-        clips = torch.multinomial(self.weights, n, replacement=True, generator=self.gen)
-        clips = clips.to(device)
+        clips = sample_categorical(self.weights, n, self.gen)
         if not self.cfg.random_start:
             return clips, torch.zeros_like(clips)
         span = (self.lib.clip_len[clips] - self._min_remaining).clamp_min(1)
-        u = torch.rand(n, generator=self.gen).to(device)
+        u = torch.rand(n, generator=self.gen, device=self.gen.device).to(span.device)
         return clips, (u * span).long()

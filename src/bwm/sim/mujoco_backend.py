@@ -23,13 +23,28 @@ import mujoco
 import numpy as np
 import torch
 
-from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, StateViews, scene_info
+from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, StateViews, is_mask, scene_info
 from bwm.sim.scene import SceneModel
 
 
 def box_bounds(half_extents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bounding radius (...,) and local AABB half sizes (..., 3) of boxes (..., 3)."""
     return np.linalg.norm(half_extents, axis=-1), half_extents
+
+
+def _rows(env_ids: torch.Tensor) -> list[tuple[int, int]]:
+    """(value row, env) pairs of a write by ids or by mask.
+
+    The host reads the mask: MuJoCo C runs here, there is no device to wait for.
+    """
+    if is_mask(env_ids):
+        envs = np.flatnonzero(env_ids.detach().cpu().numpy()).tolist()
+        return list(zip(envs, envs, strict=True))
+    return list(enumerate(env_ids.detach().cpu().numpy().tolist()))
+
+
+def _np(x: torch.Tensor) -> np.ndarray:
+    return x.detach().to("cpu", torch.float64).numpy()
 
 
 def _box_fields(geoms: np.ndarray, bvh: np.ndarray) -> tuple[tuple[str, np.ndarray], ...]:
@@ -121,10 +136,9 @@ class MujocoSim(StateViews):
             f.result()
 
     def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
-        """Teleport envs (B,) to qpos (B, nq) and qvel (B, nv), clear warmstarts, forward."""
-        qpos_np = qpos.detach().to("cpu", torch.float64).numpy()
-        qvel_np = qvel.detach().to("cpu", torch.float64).numpy()
-        for row, i in enumerate(env_ids.tolist()):
+        """Teleport envs (ids or mask) to qpos, qvel; clear warmstarts; forward."""
+        qpos_np, qvel_np = _np(qpos), _np(qvel)
+        for row, i in _rows(env_ids):
             m, d = self.models[i], self.datas[i]
             d.qpos[:] = qpos_np[row]
             d.qvel[:] = qvel_np[row]
@@ -134,6 +148,13 @@ class MujocoSim(StateViews):
             mujoco.mj_forward(m, d)
             self._copy_out(i)
 
+    def set_velocity(self, env_ids: torch.Tensor, qvel: torch.Tensor) -> None:
+        """Write qvel of envs (ids or mask) and clear their warmstarts; the next step uses it."""
+        qvel_np = _np(qvel)
+        for row, i in _rows(env_ids):
+            self.datas[i].qvel[:] = qvel_np[row]
+            self.datas[i].qacc_warmstart[:] = 0.0
+
     def set_boxes(
         self,
         env_ids: torch.Tensor,
@@ -141,13 +162,11 @@ class MujocoSim(StateViews):
         quats: torch.Tensor,
         half_extents: torch.Tensor,
     ) -> None:
-        """Pose and size the K slots of envs (B,): (B, K, 3), (B, K, 4), (B, K, 3)."""
-        c = centers.detach().to("cpu", torch.float64).numpy()
-        q = quats.detach().to("cpu", torch.float64).numpy()
-        h = half_extents.detach().to("cpu", torch.float64).numpy()
+        """Pose and size the K slots of envs (ids or mask): (B, K, 3), (B, K, 4), (B, K, 3)."""
+        c, q, h = _np(centers), _np(quats), _np(half_extents)
         rbound, aabb_half = box_bounds(h)
         g = self._box_geoms
-        for row, i in enumerate(env_ids.tolist()):
+        for row, i in _rows(env_ids):
             m, d = self.models[i], self.datas[i]
             d.mocap_pos[self._box_mocap] = c[row]
             d.mocap_quat[self._box_mocap] = q[row]
@@ -166,10 +185,10 @@ class MujocoSim(StateViews):
         force_w: torch.Tensor,
         torque_w: torch.Tensor,
     ) -> None:
-        """Persistent world-frame force and torque (B, nb, 3) at the bodies' CoMs."""
-        wrench = torch.cat([force_w, torque_w], dim=-1).detach().to("cpu", torch.float64).numpy()
+        """Persistent world-frame force and torque (B, nb, 3) at the bodies' CoMs (ids or mask)."""
+        wrench = _np(torch.cat([force_w, torque_w], dim=-1))
         b = body_ids.cpu().numpy()
-        for row, i in enumerate(env_ids.tolist()):
+        for row, i in _rows(env_ids):
             self.datas[i].xfrc_applied[b] = wrench[row]
 
     def set_model_field(

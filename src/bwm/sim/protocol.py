@@ -11,6 +11,11 @@ current state;
 substep, one physics step old; after `set_state`: the new state).
 Quaternions are w, x, y, z. `cvel` is MuJoCo's com-based velocity (angular, then linear), in
 world orientation, about `subtree_com` of the body's tree root.
+
+Writes select environments one of two ways: `env_ids`, (B,) long, with values (B, ...), or an
+(num_envs,) bool mask with values for every environment, of which only the masked rows are
+written. The mask form is what a training step uses: it does the same device work whatever the
+mask holds, so a GPU step never waits for the host to learn which environments changed.
 """
 
 from __future__ import annotations
@@ -89,7 +94,18 @@ class Sim(Protocol):
         """Hold PD joint targets (num_envs, J) for `decimation` physics steps, then refresh."""
 
     def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
-        """Teleport envs `env_ids` (B,) to qpos (B, nq), qvel (B, nv); clears warmstarts."""
+        """Teleport envs `env_ids` (B,) to qpos (B, nq), qvel (B, nv); clears warmstarts.
+
+        Also takes a mask (see the module docstring). Derived quantities and sensors are
+        refreshed before it returns.
+        """
+
+    def set_velocity(self, env_ids: torch.Tensor, qvel: torch.Tensor) -> None:
+        """Write qvel (B, nv) of envs `env_ids` (ids or mask), effective at the next `step`.
+
+        Warmstarts of the written envs are cleared; derived quantities are not refreshed (the
+        next step's forward pass computes them), so call it just before `step`.
+        """
 
     def set_boxes(
         self,
@@ -98,7 +114,11 @@ class Sim(Protocol):
         quats: torch.Tensor,
         half_extents: torch.Tensor,
     ) -> None:
-        """Pose and size all K slots of envs `env_ids`: (B, K, 3), (B, K, 4) wxyz, (B, K, 3)."""
+        """Pose and size all K slots of envs `env_ids`: (B, K, 3), (B, K, 4) wxyz, (B, K, 3).
+
+        Ids or a mask. With ids the box poses are refreshed at once; with a mask (a reset) at the
+        `set_state` that follows it.
+        """
 
     def set_external_wrench(
         self,
@@ -107,7 +127,10 @@ class Sim(Protocol):
         force_w: torch.Tensor,
         torque_w: torch.Tensor,
     ) -> None:
-        """Persistent world-frame force (B, nb, 3) and torque (B, nb, 3) at bodies' CoMs."""
+        """Persistent world-frame force (B, nb, 3) and torque (B, nb, 3) at bodies' CoMs.
+
+        Ids or a mask.
+        """
 
     def set_model_field(
         self, env_ids: torch.Tensor, field: str, ids: torch.Tensor, values: torch.Tensor
@@ -154,6 +177,11 @@ class Sim(Protocol):
 
     def close(self) -> None:
         """Release threads and device memory."""
+
+
+def is_mask(env_ids: torch.Tensor) -> bool:
+    """Whether a write selects environments by a bool mask (else by ids); reads the dtype only."""
+    return env_ids.dtype == torch.bool
 
 
 def scene_info(scene) -> SceneInfo:

@@ -9,6 +9,14 @@ pose in `mocap_pos`/`mocap_quat`, size plus its bounding radius and AABB as per-
 fields (stale bounds make the broadphase drop contacts). All per-world fields are expanded once
 at construction, before the graph is captured; later writes are in place, so the graph stays
 valid.
+
+Nothing here makes the host wait for the device. State is read through torch views of the Warp
+arrays made once at construction; a write by mask (`bwm.sim.protocol`) is a `torch.where` over
+every world; torch's and Warp's CUDA streams are ordered by events recorded on the device
+(`Stream.wait_stream`), never by a host synchronisation. A push only writes `qvel` (the next
+step's forward pass uses it); a reset writes the state and launches one captured forward over
+every world. mjlab does the same forward whenever any environment resets, which at thousands of
+environments is every step.
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ import torch
 import warp as wp
 from mjlab.sim.sim import MujocoCfg, Simulation, SimulationCfg
 
-from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, StateViews, scene_info
+from bwm.sim.protocol import MODEL_FIELDS, SceneInfo, StateViews, is_mask, scene_info
 from bwm.sim.scene import SceneModel
 
 _EXPANDED = ("geom_size", "geom_rbound", "geom_aabb", *MODEL_FIELDS)
@@ -66,6 +74,9 @@ class WarpSim(StateViews):
         self._sim.expand_model_fields(_EXPANDED)
         self._m, self._d = self._sim.model, self._sim.data
         self._wp_device = wp.get_device(device)
+        # Zero-copy torch views, made once (the arrays are only ever written in place).
+        self._data = {k: torch.as_tensor(getattr(self._d, k)) for k in _STATE}
+        self._model = {k: torch.as_tensor(getattr(self._m, k)) for k in _EXPANDED}
         self._box_geoms = torch.as_tensor(scene.box_geom_ids, device=self.device)
         self._box_mocap = torch.as_tensor(scene.box_mocap_ids, device=self.device)
         self._act = torch.as_tensor(scene.actuator_ids, device=self.device)
@@ -95,20 +106,42 @@ class WarpSim(StateViews):
                 gc.enable()
         self._graph = capture.graph
 
+    def _torch_stream(self) -> wp.Stream:
+        return wp.stream_from_torch(torch.cuda.current_stream(self.device))
+
     def _sync_in(self) -> None:
-        """Torch work that produced inputs must finish before Warp's stream reads them."""
+        """Warp's stream waits (on the device) for the torch work that produced its inputs."""
         if self.device.type == "cuda":
-            torch.cuda.current_stream(self.device).synchronize()
+            self._wp_device.stream.wait_stream(self._torch_stream())
 
     def _sync_out(self) -> None:
-        """Warp's stream must finish before torch (on its own stream) reads the state."""
+        """Torch's stream waits (on the device) for Warp's work before reading the state."""
         if self.device.type == "cuda":
-            wp.synchronize_device(self._wp_device)
+            self._torch_stream().wait_stream(self._wp_device.stream)
+
+    def _write(self, target: torch.Tensor, env_ids: torch.Tensor, values, cols=None) -> None:
+        """`target[envs, cols] = values` for ids, or masked rows for a mask (no host sync)."""
+        values = torch.as_tensor(values, dtype=target.dtype, device=self.device)
+        if not is_mask(env_ids):
+            ids = env_ids.to(self.device)
+            if cols is None:
+                target[ids] = values
+            else:
+                target[ids[:, None], cols[None]] = values
+            return
+        mask = env_ids.to(self.device)
+        current = target if cols is None else target[:, cols]
+        mask = mask.reshape(-1, *([1] * (current.dim() - 1)))
+        new = torch.where(mask, values.expand_as(current), current)
+        if cols is None:
+            target.copy_(new)
+        else:
+            target[:, cols] = new
 
     def step(self, pd_targets: torch.Tensor) -> None:
         """Hold PD targets (num_envs, J) for `decimation` physics steps, then refresh."""
+        self._data["ctrl"][:, self._act] = pd_targets.to(self.device, torch.float32)
         self._sync_in()
-        self._d.ctrl[:, self._act] = pd_targets.to(self.device, torch.float32)
         with wp.ScopedDevice(self._wp_device):
             if self._graph is not None:
                 wp.capture_launch(self._graph)
@@ -117,16 +150,21 @@ class WarpSim(StateViews):
         self._sync_out()
 
     def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
-        """Teleport envs (B,) to qpos (B, nq), qvel (B, nv), clear warmstarts, forward all."""
+        """Teleport envs (ids or mask) to qpos, qvel, clear their warmstarts, forward all."""
+        d = self._data
+        self._write(d["qpos"], env_ids, qpos)
+        self._write(d["qvel"], env_ids, qvel)
+        self._write(d["qacc_warmstart"], env_ids, 0.0)
         self._sync_in()
-        ids = env_ids.to(self.device)
-        self._d.qpos[ids] = qpos.to(self.device, torch.float32)
-        self._d.qvel[ids] = qvel.to(self.device, torch.float32)
-        self._d.qacc_warmstart[ids] = 0.0
         # A forward over every world is one graph launch; it only refreshes derived
         # quantities of the worlds that did not move.
         self._sim.forward()
         self._sync_out()
+
+    def set_velocity(self, env_ids: torch.Tensor, qvel: torch.Tensor) -> None:
+        """Write qvel of envs (ids or mask), clear their warmstarts; the next step uses it."""
+        self._write(self._data["qvel"], env_ids, qvel)
+        self._write(self._data["qacc_warmstart"], env_ids, 0.0)
 
     def set_boxes(
         self,
@@ -135,17 +173,22 @@ class WarpSim(StateViews):
         quats: torch.Tensor,
         half_extents: torch.Tensor,
     ) -> None:
-        """Pose and size the K slots of envs (B,): (B, K, 3), (B, K, 4), (B, K, 3)."""
-        self._sync_in()
-        e = env_ids.to(self.device)[:, None]
+        """Pose and size the K slots of envs (ids or mask): (B, K, 3), (B, K, 4), (B, K, 3).
+
+        With ids the mocap poses are refreshed at once (a full-world kinematics); with a mask
+        the `set_state` of the reset that follows does it.
+        """
+        d, m, g = self._data, self._model, self._box_geoms
         h = half_extents.to(self.device, torch.float32)
-        self._d.mocap_pos[e, self._box_mocap[None]] = centers.to(self.device, torch.float32)
-        self._d.mocap_quat[e, self._box_mocap[None]] = quats.to(self.device, torch.float32)
-        g = self._box_geoms[None]
-        self._m.geom_size[e, g] = h
-        self._m.geom_rbound[e, g] = torch.linalg.norm(h, dim=-1)
-        self._m.geom_aabb[e, g, 0] = 0.0
-        self._m.geom_aabb[e, g, 1] = h
+        self._write(d["mocap_pos"], env_ids, centers, self._box_mocap)
+        self._write(d["mocap_quat"], env_ids, quats, self._box_mocap)
+        self._write(m["geom_size"], env_ids, h, g)
+        self._write(m["geom_rbound"], env_ids, torch.linalg.norm(h, dim=-1), g)
+        aabb = torch.stack([torch.zeros_like(h), h], dim=-2)  # (B, K, 2, 3): centre, half size
+        self._write(m["geom_aabb"], env_ids, aabb, g)
+        if is_mask(env_ids):
+            return
+        self._sync_in()
         with wp.ScopedDevice(self._wp_device):
             mjwarp.kinematics(self._sim.wp_model, self._sim.wp_data)
         self._sync_out()
@@ -157,12 +200,9 @@ class WarpSim(StateViews):
         force_w: torch.Tensor,
         torque_w: torch.Tensor,
     ) -> None:
-        """Persistent world-frame force and torque (B, nb, 3) at the bodies' CoMs."""
-        self._sync_in()
-        e = env_ids.to(self.device)[:, None]
-        b = body_ids.to(self.device)[None]
-        wrench = torch.cat([force_w, torque_w], dim=-1).to(self.device, torch.float32)
-        self._d.xfrc_applied[e, b] = wrench
+        """Persistent world-frame force and torque (B, nb, 3) at the bodies' CoMs (ids or mask)."""
+        wrench = torch.cat([force_w, torque_w], dim=-1)
+        self._write(self._data["xfrc_applied"], env_ids, wrench, body_ids.to(self.device))
 
     def set_model_field(
         self, env_ids: torch.Tensor, field: str, ids: torch.Tensor, values: torch.Tensor
@@ -170,14 +210,11 @@ class WarpSim(StateViews):
         """Write `field` rows `ids` of envs (B,) with values (B, len(ids), ...)."""
         if field not in MODEL_FIELDS:
             raise ValueError(f"{field!r} is not one of {MODEL_FIELDS}")
-        self._sync_in()
-        e = env_ids.to(self.device)[:, None]
-        getattr(self._m, field)[e, ids.to(self.device)[None]] = values.to(
-            self.device, torch.float32
-        )
+        self._write(self._model[field], env_ids, values, ids.to(self.device))
 
     def recompute_constants(self) -> None:
         """`set_const` on every world (poses the data at qpos0: call before `set_state`)."""
+        self._sync_in()
         with wp.ScopedDevice(self._wp_device):
             mjwarp.set_const(self._sim.wp_model, self._sim.wp_data)
         self._sync_out()
@@ -188,29 +225,27 @@ class WarpSim(StateViews):
         A step after `load_state_dict` equals the original's bit for bit on Warp's CPU device
         (tested); on CUDA that is as exact as Warp's kernels are run to run (not checked here).
         """
-        self._sync_out()
-        data = {f"data/{k}": torch.as_tensor(getattr(self._d, k)).clone() for k in _STATE}
-        model = {f"model/{k}": torch.as_tensor(getattr(self._m, k)).clone() for k in _EXPANDED}
+        data = {f"data/{k}": v.clone() for k, v in self._data.items()}
+        model = {f"model/{k}": v.clone() for k, v in self._model.items()}
         return data | model
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         """Restore `state_dict` in place (the captured graph keeps reading the same arrays)."""
         qpos = state["data/qpos"]
-        if qpos.shape != torch.as_tensor(self._d.qpos).shape:
+        if qpos.shape != self._data["qpos"].shape:
             raise ValueError(
                 f"saved simulator state holds {qpos.shape[0]} worlds, this simulator "
                 f"{self.num_envs}: resume with the same number of environments and scene"
             )
-        self._sync_in()
         for key, value in state.items():
             kind, name = key.split("/", 1)
-            target = self._d if kind == "data" else self._m
-            getattr(target, name)[:] = value.to(self.device)
-        self._sync_out()
+            target = self._data if kind == "data" else self._model
+            target[name].copy_(value.to(self.device))
 
     def _get(self, name: str) -> torch.Tensor:
-        # A copy, so callers may keep it across steps (the device arrays are updated in place).
-        return torch.as_tensor(getattr(self._d, name)).clone()
+        # A copy, so callers may keep it across steps (the device arrays are updated in place);
+        # a device-side copy of a cached view.
+        return self._data[name].clone()
 
     def close(self) -> None:
         """Drop the graph (device memory goes with the object)."""
