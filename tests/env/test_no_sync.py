@@ -11,12 +11,11 @@ import dataclasses
 
 import pytest
 import torch
-from torch.utils._python_dispatch import TorchDispatchMode
+from tests.sync_count import CountSyncs
 
 from bwm.env.config import EnvCfg, FallenCfg, ObservationCfg, RandomizationCfg, TerminationCfg
 from bwm.env.env import TrackingEnv
 
-SYNC_OPS = ("_local_scalar_dense", "nonzero", "masked_select", "unique", "_unique2", "is_nonzero")
 CFG = EnvCfg(
     fallen=FallenCfg(fraction=0.5, bank_size=4),
     randomization=dataclasses.replace(
@@ -26,28 +25,6 @@ CFG = EnvCfg(
     terminations=TerminationCfg(max_episode_s=0.3),  # resets every 15 steps at the latest
 )
 N = 6
-
-
-class CountSyncs(TorchDispatchMode):
-    """Counts the ops of `SYNC_OPS`, and indexing by a bool mask, dispatched inside it.
-
-    On the CPU, `x[mask]` reaches the dispatcher as `index` with a bool index (it calls
-    `nonzero` inside the kernel, unseen); on CUDA the same op waits for the device.
-    """
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.counts: dict[str, int] = {}
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        name = func.__name__.split(".")[0]
-        if name in ("index", "index_put", "index_put_") and any(
-            isinstance(i, torch.Tensor) and i.dtype == torch.bool for i in args[1] or ()
-        ):
-            name = "bool_index"
-        if name in (*SYNC_OPS, "bool_index"):
-            self.counts[name] = self.counts.get(name, 0) + 1
-        return func(*args, **(kwargs or {}))
 
 
 def test_counter_sees_a_sync():
@@ -73,7 +50,7 @@ def test_steady_state_step_has_no_data_dependent_op(backend, flat_motion, step_c
         for _ in range(50):
             timers = [t.clone() for t in (env.events.push_timer, env.events.wrench_timer)]
             mask_timer = env.events.mask_timer.clone()
-            _, _, done, info = env.step(action)
+            _, _, done, _ = env.step(action)
             pushes.append(env.events.push_timer > timers[0])  # the timer was redrawn: it fired
             wrenches.append(env.events.wrench_timer > timers[1])
             masks.append(env.events.mask_timer > mask_timer)

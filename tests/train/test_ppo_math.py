@@ -9,7 +9,7 @@ import torch
 
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from bwm.train.rollout import episode_sums
+from bwm.train.rollout import episode_sums, episode_totals
 
 
 def test_gae_by_hand():
@@ -84,3 +84,15 @@ def test_episode_sums_carry_across_segments_by_hand():
     f2, end = episode_sums(values[:, 2:], done[:, 2:], mid)
     torch.testing.assert_close(torch.cat([f1, f2]), finished)
     torch.testing.assert_close(end, after)
+
+
+def test_episode_totals_reduce_episode_sums():
+    gen = torch.Generator().manual_seed(0)
+    values = torch.randn(5, 7, generator=gen)
+    done = torch.rand(5, 7, generator=gen) < 0.3
+    running = torch.randn(5, generator=gen)
+    finished, after = episode_sums(values, done, running)
+    total, count, after_totals = episode_totals(values, done, running)
+    assert int(count) == len(finished) > 0
+    torch.testing.assert_close(total, finished.sum())
+    torch.testing.assert_close(after_totals, after)

@@ -9,9 +9,10 @@ import pytest
 import torch
 from tests.conftest import standing_motion
 from tests.small_model import SMALL as _SMALL
+from tests.sync_count import CountSyncs
 from tests.train.toy_env import CRITIC, ToyEnv
 
-from bwm.env.config import EnvCfg
+from bwm.env.config import EnvCfg, TerminationCfg
 from bwm.env.env import TrackingEnv
 from bwm.train.config import PPOCfg, TrainCfg
 from bwm.train.factory import build_policy
@@ -123,3 +124,20 @@ def test_resume_with_the_tracking_env_equals_an_uninterrupted_run(tmp_path, g1):
     assert [
         {k: v for k, v in h.items() if not k.startswith("perf/")} for h in resumed.history
     ] == logged
+
+
+def test_rollout_logging_is_reduced_on_the_device(tmp_path, g1):
+    """Per-step logging reads nothing back per step: no data-dependent op, one `tolist`."""
+    motion = standing_motion(g1, num_frames=60)
+    cfg = _cfg(tmp_path, num_envs=4, ppo=PPOCfg(num_steps_per_env=20, num_minibatches=2))
+    env_cfg = EnvCfg(terminations=TerminationCfg(max_episode_s=0.2))  # 10-step episodes
+    runner = build_runner(cfg, env=TrackingEnv(env_cfg, [motion], 4, seed=5))
+    seg = runner.collect()
+    done = seg.data["done"]
+    with CountSyncs() as counter:
+        stats = runner._rollout_stats(seg)
+    assert counter.counts == {}
+    assert done.any() and stats["episode/length"] > 0
+    steps = torch.stack([i["episode_steps"] for i in seg.infos], 1)
+    assert stats["episode/length"] == pytest.approx(steps[done].float().mean().item())
+    runner.env.close()

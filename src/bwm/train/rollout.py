@@ -67,6 +67,21 @@ def episode_sums(values: Tensor, done: Tensor, running: Tensor) -> tuple[Tensor,
     return torch.cat(finished), running
 
 
+def episode_totals(values: Tensor, done: Tensor, running: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """`episode_sums` reduced on the device: the finished episodes' total, count, running sums.
+
+    The total of the finished episodes' sums and their count are 0-d, the running sums after
+    the segment (N,); the mean is `total / count`. No boolean indexing: nothing waits for the
+    device.
+    """
+    total = values.new_zeros(())
+    for t in range(values.shape[1]):
+        running = running + values[:, t]
+        total = total + torch.where(done[:, t], running, 0.0).sum()
+        running = torch.where(done[:, t], torch.zeros_like(running), running)
+    return total, done.sum(), running
+
+
 def collect(
     env,
     policy,

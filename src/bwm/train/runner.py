@@ -20,12 +20,20 @@ from bwm.train import distributed as dist
 from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from bwm.train.rollout import Segment, as_obs_dict, collect, episode_sums, value_segment
+from bwm.train.rollout import Segment, as_obs_dict, collect, episode_totals, value_segment
 
 
 def rank_path(path: Path, rank: int) -> Path:
     """Where rank `rank` keeps its part of checkpoint `path` (`model_000010.rank1.pt`)."""
     return path.with_name(f"{path.stem}.rank{rank}{path.suffix}")
+
+
+def to_host(values: dict[str, Tensor]) -> dict[str, float]:
+    """0-d device tensors as floats, read in one transfer (one host synchronisation)."""
+    if not values:
+        return {}
+    numbers = torch.stack([torch.as_tensor(v).float().reshape(()) for v in values.values()])
+    return dict(zip(values, numbers.tolist(), strict=True))
 
 
 class NonFiniteError(RuntimeError):
@@ -101,7 +109,7 @@ class Runner:
                 for k, v in stats.items():
                     sums[k] = sums.get(k, 0.0) + v.detach()
                 count += 1
-        return {k: float(v) / count for k, v in sums.items()}
+        return to_host({k: v / count for k, v in sums.items()})
 
     def _minibatch(self, seg: Segment, ids: Tensor, adv: Tensor, returns: Tensor) -> dict:
         ppo = self.cfg.ppo
@@ -189,16 +197,17 @@ class Runner:
         """Segment means of the reward and of each reward term, and finished episodes' stats.
 
         Terms come from `info["reward_terms"]`, lengths from `info["episode_steps"]` where done;
-        episode sums (rsl_rl's "mean reward") run on across segments.
+        episode sums (rsl_rl's "mean reward") run on across segments. Everything is reduced on
+        the device and read by the host once; episode means appear only when one finished.
         """
         d = seg.data
-        out = {
-            "reward/total": float(d["reward"].mean()),
-            "filter/fire_rate": float(d["fired"].float().mean()),
+        out: dict[str, Tensor] = {
+            "reward/total": d["reward"].mean(),
+            "filter/fire_rate": d["fired"].float().mean(),
         }
         terms = [i["reward_terms"] for i in seg.infos if "reward_terms" in i]
         for name in terms[0] if terms else ():
-            out[f"reward/{name}"] = float(torch.stack([t[name] for t in terms]).float().mean())
+            out[f"reward/{name}"] = torch.stack([t[name] for t in terms]).float().mean()
         # The tracking terms are those with an error (`info["errors"]`): their sum is the
         # tracking reward, which exploration's action-rate penalty does not mask.
         tracked = [
@@ -212,25 +221,31 @@ class Runner:
             per_step["tracking_return"] = torch.stack(
                 [sum(t[n] for n in tracked) for t in terms], dim=1
             )
-        out.update(self._episode_stats(seg, per_step))
-        return out
+        episodes = self._episode_stats(seg, per_step)
+        host = to_host(out | episodes)
+        finished = host.pop("episode/count")
+        for name in episodes:
+            if name != "episode/count" and finished == 0:
+                host.pop(name)
+        return host
 
-    def _episode_stats(self, seg: Segment, per_step: dict[str, Tensor]) -> dict[str, float]:
-        """Means over the episodes that finished in the segment: each sum, and the length."""
+    def _episode_stats(self, seg: Segment, per_step: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Means over the episodes that finished in the segment: each sum, and the length.
+
+        Device tensors, with their number as `episode/count` (the means are 0 when it is 0).
+        """
         d, out = seg.data, {}
+        count = d["done"].sum()
         for name, values in per_step.items():
-            finished, self.episode_sums[name] = episode_sums(
+            total, count, self.episode_sums[name] = episode_totals(
                 values, d["done"], self.episode_sums[name]
             )
-            if finished.numel():
-                out[f"episode/{name}"] = float(finished.float().mean())
-        lengths = [
-            i["episode_steps"][done]
-            for i, done in zip(seg.infos, d["done"].unbind(1), strict=True)
-            if "episode_steps" in i
-        ]
-        if lengths and sum(len(x) for x in lengths):
-            out["episode/length"] = float(torch.cat(lengths).float().mean())
+            out[f"episode/{name}"] = total / count.clamp_min(1)
+        if seg.infos and "episode_steps" in seg.infos[0]:
+            steps = torch.stack([i["episode_steps"] for i in seg.infos], dim=1)
+            length = torch.where(d["done"], steps, 0).sum()
+            out["episode/length"] = length.float() / count.clamp_min(1)
+        out["episode/count"] = count
         return out
 
     # ---- the run -------------------------------------------------------------------------
