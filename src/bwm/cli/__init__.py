@@ -2,7 +2,9 @@
 
 Subcommands may be two words (`bwm motion info`). Each entry names a module and a function
 that is imported only when that subcommand runs, so `bwm --help` stays fast and the deployment
-commands never import the training stack.
+commands never import the training stack. A function marked `parses_own_args = True` is called
+with the raw arguments and its prog name instead (`bwm train`, whose `--preset` chooses the
+defaults tyro then shows and overrides).
 """
 
 from __future__ import annotations
@@ -71,7 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     module, function, _ = COMMANDS[name]
     fn = getattr(importlib.import_module(module), function)
     try:
-        result = tyro.cli(fn, args=rest, prog=f"bwm {name}")
+        if getattr(fn, "parses_own_args", False):
+            result = fn(rest, f"bwm {name}")
+        else:
+            result = tyro.cli(fn, args=rest, prog=f"bwm {name}")
     except BwmInputError as exc:
         sys.stderr.write(f"bwm {name}: error: {exc}\n")
         return 2

@@ -1,13 +1,25 @@
-"""Training configuration: PPO, the auxiliary losses of Eq. (2), and the run itself."""
+"""Training configuration: PPO, the auxiliary losses of Eq. (2), and the run itself.
+
+`TrainCfg` is the one run configuration: robot, environment (scene, rewards, randomization,
+sampling, fallen starts, observations), network, PPO, the 3.5 schedule and the runner. The
+checkpoint stores it, and evaluation, export and the live loop rebuild the same scene and
+environment from it. The network's interface sizes are derived from the environment and the
+robot (`interface_sizes`) and checked against the network's at construction.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from bwm.env.config import EnvCfg
 from bwm.model.config import ModelCfg
+from bwm.observations import FRAME_DIM, STATE_DIM
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,9 +79,80 @@ class AuxLossCfg:
 
 
 @dataclass(frozen=True, kw_only=True)
-class TrainCfg:
-    """One training run."""
+class ScheduleCfg:
+    """The two-phase schedule of paper 3.5: flat ground first, then terrain and fallen starts.
 
+    Phase 1 runs `TrainCfg.num_envs` envs on flat clips only, without fallen starts; phase 2
+    rebuilds the environment with `phase2_num_envs` envs, the configured terrain ratio and
+    fallen fraction. The switch happens at `switch_iteration`, or earlier once the mean
+    tracking reward per step reaches `switch_tracking_reward`.
+    """
+
+    enabled: bool = False
+    """Off: one phase with the environment as configured."""
+    phase2_num_envs: int = 512  # paper 3.5: 512 envs with terrain and fallen starts
+    """Environments per process in phase 2 (phase 1 uses `TrainCfg.num_envs`, paper 4096)."""
+    switch_iteration: int = 5000
+    """Phase 2 starts at this iteration at the latest (not given by the paper)."""
+    switch_tracking_reward: float | None = None
+    """Phase 2 starts once an iteration's mean tracking reward per step reaches this."""
+
+    def __post_init__(self) -> None:
+        if self.phase2_num_envs < 1 or self.switch_iteration < 0:
+            raise ValueError(f"bad schedule: {self}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class FallenCurriculumCfg:
+    """Ceiling on the trunk inclination of fallen starts, raised as recoveries succeed (3.5)."""
+
+    enabled: bool = True
+    """Off: fallen starts use `env.fallen.max_inclination_rad` from the start."""
+    start_rad: float = 0.5
+    """First ceiling (our choice: tilted, not lying)."""
+    step_rad: float = 0.2
+    """Raise per promotion, up to `env.fallen.max_inclination_rad`."""
+    window_iterations: int = 5
+    """K: the recovery rate is measured over the fallen episodes of the last K iterations."""
+    recovery_rate: float = 0.8
+    """Promote when at least this share of those fallen episodes recovered (our choice)."""
+    min_episodes: int = 8
+    """Fewer fallen episodes in the window than this never promote."""
+
+    def __post_init__(self) -> None:
+        if self.start_rad < 0 or self.step_rad <= 0 or self.window_iterations < 1:
+            raise ValueError(f"bad fallen curriculum: {self}")
+        if not 0.0 < self.recovery_rate <= 1.0:
+            raise ValueError(f"recovery_rate must be in (0, 1], got {self.recovery_rate}")
+
+
+def interface_sizes(env: EnvCfg, num_joints: int) -> dict[str, int]:
+    """The network sizes an environment and a robot imply (paper: 440, 67, 29, 64).
+
+    The window has `window_frames` (10) frames of `FRAME_DIM` (44 = J + 15) values; s_t is
+    `STATE_DIM` (67 = 9 + 2 J); the action one value per joint; the latent size is the
+    observation config's.
+    """
+    return {
+        "window_dim": env.observations.window_frames * FRAME_DIM,
+        "state_dim": STATE_DIM,
+        "action_dim": num_joints,
+        "latent_dim": env.observations.latent_dim,
+    }
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainCfg:
+    """One training run: the whole configuration, stored in every checkpoint."""
+
+    robot: str = "g1"
+    """Registered robot (`bwm.robots.get_robot`)."""
+    env: EnvCfg = field(default_factory=EnvCfg)
+    """The tracking environment (its `num_threads` is replaced by this run's `num_threads`)."""
+    schedule: ScheduleCfg = field(default_factory=ScheduleCfg)
+    """The two-phase schedule of 3.5."""
+    curriculum: FallenCurriculumCfg = field(default_factory=FallenCurriculumCfg)
+    """The fallen-inclination curriculum."""
     policy: Literal["bwm", "mlp"] = "bwm"
     """The Behavior World Model, or the plain MLP tracker baseline."""
     sim: Literal["mujoco", "warp"] = "mujoco"
@@ -114,10 +197,114 @@ class TrainCfg:
             raise ValueError("num_envs and save_interval must be >= 1, iterations >= 0")
         if self.resume is not None and self.init_from is not None:
             raise ValueError("give either resume or init_from, not both")
-        if self.num_envs < self.ppo.num_minibatches:
+        if min(self.num_envs, self.phase_num_envs(2)) < self.ppo.num_minibatches:
             raise ValueError("num_envs must be at least ppo.num_minibatches (split by env)")
+        self._check_interfaces()
+
+    def _check_interfaces(self) -> None:
+        from bwm.robots import get_robot
+
+        want = interface_sizes(self.env, get_robot(self.robot).num_joints)
+        bad = {
+            k: (getattr(self.model, k), v) for k, v in want.items() if getattr(self.model, k) != v
+        }
+        if bad:
+            detail = ", ".join(
+                f"model.{k} is {m} but the env gives {e}" for k, (m, e) in bad.items()
+            )
+            raise ValueError(
+                f"network and environment disagree: {detail} (robot {self.robot!r}, "
+                f"{self.env.observations.window_frames} window frames); set the model sizes "
+                "from bwm.train.config.interface_sizes"
+            )
+
+    def phase_num_envs(self, phase: int) -> int:
+        """Environments per process in schedule phase 1 or 2."""
+        return (
+            self.schedule.phase2_num_envs if phase == 2 and self.schedule.enabled else self.num_envs
+        )
+
+    def phase_env(self, phase: int) -> EnvCfg:
+        """The environment of phase 1 (flat, no fallen starts) or 2 (as configured).
+
+        Without a schedule both are the configured env. The simulator's threads are the run's.
+        """
+        env = dataclasses.replace(self.env, num_threads=self.num_threads)
+        if phase == 2 or not self.schedule.enabled:
+            return env
+        return dataclasses.replace(
+            env,
+            sampling=dataclasses.replace(env.sampling, terrain_ratio=0.0),
+            fallen=dataclasses.replace(env.fallen, fraction=0.0),
+        )
 
 
 R_SAFE_TRAINING = math.inf
 """Training rollouts run the controller with the filter off: the filter is a deployment device
 (paper 3.4) and the mixture it would use is still being learned."""
+
+
+def paper_gpu() -> TrainCfg:
+    """The paper's run on one GPU (3.5): MuJoCo Warp, 4096 flat envs, then 512 with terrain."""
+    return TrainCfg(
+        sim="warp",
+        device="cuda",
+        num_envs=4096,  # paper 3.5
+        iterations=30000,
+        save_interval=500,
+        schedule=ScheduleCfg(enabled=True),
+    )
+
+
+def cpu_small() -> TrainCfg:
+    """A CPU smoke run: MuJoCo C, 64 envs, the small network, a short two-phase schedule."""
+    from bwm.model.config import bwm_cpu_small
+
+    return TrainCfg(
+        num_envs=64,
+        iterations=200,
+        model=bwm_cpu_small(),
+        schedule=ScheduleCfg(enabled=True, phase2_num_envs=32, switch_iteration=100),
+    )
+
+
+PRESETS = {"default": TrainCfg, "paper-gpu": paper_gpu, "cpu-small": cpu_small}
+"""Named run presets (`bwm train --preset NAME`); every field can still be overridden."""
+
+
+def _from_plain(tp, value):
+    """`value` (plain data: dicts, lists, numbers, strings) as type `tp`."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return from_plain(tp, value)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        return _from_plain(next(a for a in args if a is not type(None)), value)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_from_plain(args[0], v) for v in value)
+        return tuple(_from_plain(a, v) for a, v in zip(args, value, strict=True))
+    if tp is Path:
+        return Path(value)
+    if tp is float and isinstance(value, int):
+        return float(value)
+    return value
+
+
+def from_plain(cls, data):
+    """A config dataclass `cls` from `dataclasses.asdict` output (or the dataclass itself).
+
+    Checkpoints store configurations as plain data; this rebuilds them, nested dataclasses,
+    tuples and paths included. Unknown keys are an error (a config from other code).
+    """
+    if isinstance(data, cls):
+        return data
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no fields {sorted(unknown)}")
+    return cls(**{k: _from_plain(hints[k], v) for k, v in data.items() if k in names})

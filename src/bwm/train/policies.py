@@ -77,6 +77,13 @@ class BWMActorCritic(nn.Module):
             self.controller = Controller(self.model, R_SAFE_TRAINING, self.num_envs)
         return self.controller
 
+    def set_num_envs(self, num_envs: int) -> None:
+        """Act for `num_envs` environments from now on (the schedule's phase switch).
+
+        The controller and its KV cache are rebuilt empty: every episode starts fresh there.
+        """
+        self.num_envs, self.controller = num_envs, None
+
     def prefix(self):
         """A copy of the KV cache before the segment's first token.
 

@@ -46,22 +46,63 @@ def _progress(cfg: TrainCfg):
     return update, bar
 
 
-def build_runner(cfg: TrainCfg, env=None, corpus: Corpus | None = None) -> Runner:
-    """Everything but the loop; `env` may be given (tests, evaluation tools)."""
+def cfg_from_checkpoint(path: Path) -> TrainCfg:
+    """The run configuration a checkpoint stores (as a dataclass or as plain data).
+
+    Raises:
+        BwmInputError: When the file is no checkpoint, or its configuration is unreadable.
+    """
+    from bwm.checkpoint import load_checkpoint
+    from bwm.errors import BwmInputError
+    from bwm.train.config import from_plain
+
+    stored = load_checkpoint(path)["train_cfg"]
+    try:
+        return from_plain(TrainCfg, stored)
+    except (TypeError, ValueError) as exc:
+        raise BwmInputError(
+            path, f"its run configuration does not fit this code ({exc})", "retrain or upgrade"
+        ) from None
+
+
+def make_env(cfg: TrainCfg, corpus, phase: int = 1, ceiling_rad: float | None = None):
+    """The `TrackingEnv` of schedule `phase` that `cfg` describes (not reset).
+
+    `ceiling_rad` is the fallen curriculum's ceiling to start from (default: the curriculum's
+    first). Evaluation and export rebuild the same scene from a checkpoint's `cfg`.
+    """
+    from bwm.env.env import TrackingEnv
+    from bwm.train.schedule import FallenCurriculum
+
+    env = TrackingEnv(
+        cfg.phase_env(phase),
+        corpus,
+        cfg.phase_num_envs(phase),
+        sim=cfg.sim,
+        device=cfg.device,
+        seed=cfg.seed + 1000 * dist.rank() + 100 * (phase - 1),
+        robot=cfg.robot,
+    )
+    if ceiling_rad is None:
+        ceiling_rad = FallenCurriculum(
+            cfg.curriculum, cfg.env.fallen.max_inclination_rad
+        ).ceiling_rad
+    env.set_fallen_curriculum(ceiling_rad)
+    return env
+
+
+def build_runner(cfg: TrainCfg, env=None, corpus=None) -> Runner:
+    """Everything but the loop; `env` may be given (tests, evaluation tools).
+
+    `corpus` is a `Corpus` or a list of Motions / ClipSpecs (default: `cfg.corpus`). With the
+    schedule on and no `env` given, the runner rebuilds the env at the switch.
+    """
     torch.manual_seed(cfg.seed)
     corpus = corpus if corpus is not None or env is not None else _corpus(cfg)
+    phases = None
     if env is None:
-        from bwm.env.config import EnvCfg
-        from bwm.env.env import TrackingEnv
-
-        env = TrackingEnv(
-            EnvCfg(),
-            corpus,
-            cfg.num_envs,
-            sim=cfg.sim,
-            device=cfg.device,
-            seed=cfg.seed + 1000 * dist.rank(),
-        )
+        env = make_env(cfg, corpus)
+        phases = lambda phase, ceiling: make_env(cfg, corpus, phase, ceiling)  # noqa: E731
     obs = env.reset()
     policy = build_policy(
         cfg, obs.critic.shape[-1] if hasattr(obs, "critic") else obs["critic"].shape[-1]
@@ -72,7 +113,13 @@ def build_runner(cfg: TrainCfg, env=None, corpus: Corpus | None = None) -> Runne
 
         writer = SummaryWriter(str(cfg.out_dir / "tb"))
     runner = Runner(
-        cfg, env, policy, corpus_hash=corpus.digest() if corpus else "", writer=writer, obs=obs
+        cfg,
+        env,
+        policy,
+        corpus_hash=corpus.digest() if hasattr(corpus, "digest") else "",
+        writer=writer,
+        obs=obs,
+        make_env=phases,
     )
     if cfg.resume is not None:
         runner.resume(cfg.resume)

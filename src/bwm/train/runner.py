@@ -21,6 +21,7 @@ from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
 from bwm.train.rollout import Segment, as_obs_dict, collect, episode_totals, value_segment
+from bwm.train.schedule import FallenCurriculum, should_switch
 
 
 def rank_path(path: Path, rank: int) -> Path:
@@ -61,8 +62,16 @@ class Runner:
         corpus_hash: str = "",
         writer=None,
         obs: dict | None = None,
+        make_env=None,
     ) -> None:
+        """The runner of one run.
+
+        `make_env(phase, ceiling_rad)` builds the environment of a schedule phase (needed only
+        when `cfg.schedule` is on); `obs` is `env`'s first observation if already reset.
+        """
         self.cfg, self.env, self.policy, self.writer = cfg, env, policy, writer
+        self.make_env, self.phase = make_env, 1
+        self.curriculum = FallenCurriculum(cfg.curriculum, cfg.env.fallen.max_inclination_rad)
         self.corpus_hash = corpus_hash
         self.device = torch.device(cfg.device)
         # fused: one kernel over all parameters; on the CPU 5x faster than the per-tensor loop.
@@ -222,7 +231,7 @@ class Runner:
                 [sum(t[n] for n in tracked) for t in terms], dim=1
             )
         episodes = self._episode_stats(seg, per_step)
-        host = to_host(out | episodes)
+        host = to_host(out | episodes | self._fallen_stats(seg))
         finished = host.pop("episode/count")
         for name in episodes:
             if name != "episode/count" and finished == 0:
@@ -248,11 +257,61 @@ class Runner:
         out["episode/count"] = count
         return out
 
+    def _fallen_stats(self, seg: Segment) -> dict[str, Tensor]:
+        """Fallen-start episodes that finished in the segment, and those that had recovered."""
+        if not seg.infos or "fallen_start" not in seg.infos[0]:
+            return {}
+        stack = lambda key: torch.stack([i[key] for i in seg.infos], dim=1)  # noqa: E731
+        finished = stack("fallen_start") & seg.data["done"]
+        return {
+            "fallen/episodes": finished.sum(),
+            "fallen/recovered": (finished & ~stack("recovering")).sum(),
+        }
+
+    # ---- the 3.5 schedule ----------------------------------------------------------------
+    def advance_schedule(self, stats: dict[str, float]) -> dict[str, float]:
+        """After an iteration: feed the curriculum, switch phase when due; returns the log."""
+        # Fallen starts exist in phase 2, or throughout without a schedule.
+        fallen_phase = self.phase == 2 or not self.cfg.schedule.enabled
+        if (
+            fallen_phase
+            and "fallen/episodes" in stats
+            and self.curriculum.update(stats["fallen/episodes"], stats["fallen/recovered"])
+        ):
+            self._hand_ceiling()
+        if should_switch(self.cfg.schedule, self.phase, self.iteration, stats):
+            self.enter_phase(2)
+        out = {
+            "fallen/max_inclination_rad": self.curriculum.ceiling_rad,
+            "schedule/phase": self.phase,
+        }
+        rate = self.curriculum.rate()
+        return out if rate is None else out | {"fallen/recovery_rate": rate}
+
+    def _hand_ceiling(self) -> None:
+        setter = getattr(self.env, "set_fallen_curriculum", None)
+        if setter is not None:
+            setter(self.curriculum.ceiling_rad)
+
+    def enter_phase(self, phase: int) -> None:
+        """Rebuild the environment for schedule `phase` and start fresh episodes in it."""
+        if self.make_env is None:
+            raise RuntimeError("the schedule needs the runner's make_env to rebuild the env")
+        old, self.env = self.env, self.make_env(phase, self.curriculum.ceiling_rad)
+        if hasattr(old, "close"):
+            old.close()
+        self.phase = phase
+        self.obs = as_obs_dict(self.env.reset())
+        if hasattr(self.policy, "set_num_envs"):
+            self.policy.set_num_envs(self.obs["state"].shape[0])
+        self.episode_sums = self._zero_episode_sums()
+
     # ---- the run -------------------------------------------------------------------------
     def learn(self, progress=None) -> list[dict[str, float]]:
         """Run until `cfg.iterations`; checkpoint every `save_interval` and at the end."""
         while self.iteration < self.cfg.iterations:
             stats = self.iterate()
+            stats.update(self.advance_schedule(stats))
             self.history.append(stats)
             if self.writer is not None and dist.rank() == 0:
                 for k, v in stats.items():
@@ -283,6 +342,8 @@ class Runner:
             "optimizer": self.optimizer.state_dict(),
             "lr": self.lr,
             "iteration": self.iteration,
+            "phase": self.phase,
+            "curriculum": self.curriculum.state(),
             **self.local_state(),
             "history": self.history,
             "train_cfg": self.cfg,
@@ -322,6 +383,10 @@ class Runner:
         self.policy.load_state_dict(ck["policy"])
         self.optimizer.load_state_dict(ck["optimizer"])
         self.lr, self.iteration, self.history = ck["lr"], ck["iteration"], ck["history"]
+        if "curriculum" in ck:
+            self.curriculum.load_state(ck["curriculum"])
+        if ck.get("phase", 1) != self.phase:
+            self.enter_phase(ck["phase"])
         self._load_local(self._local_checkpoint(Path(path), ck))
         self.last_good = Path(path)
 
