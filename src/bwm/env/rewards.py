@@ -10,6 +10,8 @@ be logged; `combine` weighs them, applies the recovery gate and sums.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from bwm.env.config import RewardCfg
@@ -98,6 +100,15 @@ def sigmas(cfg: RewardCfg) -> dict[str, float]:
     }
 
 
+@functools.lru_cache(maxsize=64)
+def _constant(values: tuple, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """A small constant tensor, made once per device and never modified in place.
+
+    A per-step copy from the host would make a GPU step wait (a blocking host-to-device copy).
+    """
+    return torch.tensor(values, dtype=dtype, device=device)
+
+
 def weights(cfg: RewardCfg) -> dict[str, float]:
     """Weight of every term (paper Table 2)."""
     return {name: getattr(cfg, f"{name}_weight") for name in (*TRACKING_TERMS, *PENALTY_TERMS)}
@@ -107,7 +118,7 @@ def tracking_rewards(errors: dict[str, torch.Tensor], cfg: RewardCfg) -> dict[st
     """Gaussian kernel exp(-|e|^2 / sigma^2) of every term (paper Eq. 5), each (N,) in (0, 1]."""
     sig = sigmas(cfg)
     e = torch.stack([errors[k] for k in sig])
-    inv_var = torch.tensor([1.0 / s**2 for s in sig.values()], dtype=e.dtype, device=e.device)
+    inv_var = _constant(tuple(1.0 / s**2 for s in sig.values()), e.dtype, e.device)
     return dict(zip(sig, torch.exp(-e * inv_var[:, None]).unbind(0), strict=True))
 
 
@@ -204,7 +215,7 @@ def combine(
     """
     w = weights(cfg)
     values = torch.stack(list(terms.values()))
-    coef = torch.tensor([w[k] * scale for k in terms], dtype=values.dtype, device=values.device)
-    gated = torch.tensor([k in cfg.gated_terms for k in terms], device=values.device)
+    coef = _constant(tuple(w[k] * scale for k in terms), values.dtype, values.device)
+    gated = _constant(tuple(k in cfg.gated_terms for k in terms), torch.bool, values.device)
     weighted = values * coef[:, None] * torch.where(gated[:, None], gate[None], 1.0)
     return weighted.sum(0), dict(zip(terms, weighted.unbind(0), strict=True))

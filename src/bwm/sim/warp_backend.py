@@ -122,7 +122,9 @@ class WarpSim(StateViews):
 
     def _write(self, target: torch.Tensor, env_ids: torch.Tensor, values, cols=None) -> None:
         """`target[envs, cols] = values` for ids, or masked rows for a mask (no host sync)."""
-        values = torch.as_tensor(values, dtype=target.dtype, device=self.device)
+        if not isinstance(values, torch.Tensor):  # a fill value: no host-to-device copy
+            values = torch.full((), values, dtype=target.dtype, device=self.device)
+        values = values.to(self.device, target.dtype)
         if not is_mask(env_ids):
             ids = env_ids.to(self.device)
             if cols is None:
