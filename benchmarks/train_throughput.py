@@ -10,6 +10,9 @@ whose speed drifts does not bias it), printed next to the ratio of the two media
 
     .venv/bin/python benchmarks/train_throughput.py [--num-envs 64] [--iterations 5]
     .venv/bin/python benchmarks/train_throughput.py --sim warp --device cuda --num-envs 4096
+
+The corpus is `--corpus`, else the sample clips when they are on this machine, else
+`--synthetic` kinematic clips made here (a machine with no network and no samples).
 """
 
 from __future__ import annotations
@@ -24,12 +27,51 @@ import statistics
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from bwm.motion.corpus import load_corpus
+from bwm.motion.motion import Motion
+from bwm.motion.samples import samples_manifest
+from bwm.robots import get_robot
 from bwm.train.config import TrainCfg
 from bwm.train.rollout import as_obs_dict
 from bwm.train.run import build_runner
+
+
+def synthetic_clips(count: int = 4, seconds: float = 10.0) -> list[Motion]:
+    """Kinematic clips on the G1: default pose, joints swinging, root turning and walking."""
+    robot, fps = get_robot("g1"), 50.0
+    t = np.arange(round(seconds * fps)) / fps
+    clips = []
+    for k in range(count):
+        phase = np.arange(robot.num_joints) + k
+        joints = robot.default_joint_pos_rad + 0.2 * np.sin(2 * np.pi * 0.7 * t[:, None] + phase)
+        yaw = (0.2 + 0.1 * k) * t
+        quat = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+        pos = np.stack([0.3 * t, 0.05 * k * t, robot.default_root_height_m + 0 * t], axis=1)
+        clips.append(
+            Motion(
+                name=f"synthetic_{k}",
+                fps=fps,
+                root_pos_w=pos,
+                root_quat_w=quat,
+                joint_pos=joints,
+                joint_names=robot.joint_names,
+                source="synthetic",
+            )
+        )
+    return clips
+
+
+def corpus_of(path: Path | None, synthetic: bool):
+    """The corpus to time on, and its name for the printout."""
+    if path is None and not synthetic and samples_manifest().is_file():
+        path = samples_manifest()
+    if path is None:
+        return synthetic_clips(), "synthetic clips"
+    return load_corpus(path), str(path)
 
 
 def clock(device: torch.device) -> float:
@@ -71,6 +113,8 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--sim", default="mujoco", choices=("mujoco", "warp"))
     p.add_argument("--device", default="cpu", help="cpu, or cuda for the warp backend on a GPU")
+    p.add_argument("--corpus", type=Path, default=None, help="corpus manifest")
+    p.add_argument("--synthetic", action="store_true", help="time on synthetic clips")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     cfg = TrainCfg(
@@ -84,7 +128,8 @@ def main() -> None:
         sim=args.sim,
         device=args.device,
     )
-    runner = build_runner(cfg)
+    corpus, corpus_name = corpus_of(args.corpus, args.synthetic)
+    runner = build_runner(cfg, corpus=corpus)
     steps = cfg.ppo.num_steps_per_env * cfg.num_envs
     device = torch.device(args.device)
     peak = matmul_gflops(device, 1024 if device.type == "cpu" else 8192)  # GPUs need size
@@ -120,7 +165,8 @@ def main() -> None:
     upd = statistics.median(times["update"])
     print(
         f"policy {args.policy}, {cfg.num_envs} envs, {cfg.ppo.num_steps_per_env} steps, "
-        f"{args.threads} threads, medians of {args.iterations}"
+        f"{args.threads} threads, medians of {args.iterations}, {args.sim} on {args.device}, "
+        f"{corpus_name}"
     )
     print(f"env only:                  {sps['env']:8.0f} env-steps/s")
     print(

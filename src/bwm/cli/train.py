@@ -6,7 +6,7 @@ from bwm.errors import BwmInputError
 
 DESCRIPTION = """Train the Behavior World Model (or `--policy mlp`, the baseline) and save
 checkpoints. Every field of the run configuration is a flag (`--env.fallen.fraction 0.2`,
-`--model.d-model 128`, `--schedule.enabled True`). `--preset NAME` chooses the
+`--model.d-model 128`, `--schedule.enabled`). `--preset NAME` chooses the
 defaults: {presets}. Under `torchrun --nproc-per-node N -m bwm train ...` each rank steps its
 own environments and gradients are averaged (gloo on the CPU, NCCL on GPUs)."""
 

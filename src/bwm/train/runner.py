@@ -20,21 +20,14 @@ from bwm.train import distributed as dist
 from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from bwm.train.rollout import Segment, as_obs_dict, collect, episode_totals, value_segment
+from bwm.train.rollout import Segment, as_obs_dict, collect, value_segment
 from bwm.train.schedule import FallenCurriculum, should_switch
+from bwm.train.stats import rollout_stats, to_host
 
 
 def rank_path(path: Path, rank: int) -> Path:
     """Where rank `rank` keeps its part of checkpoint `path` (`model_000010.rank1.pt`)."""
     return path.with_name(f"{path.stem}.rank{rank}{path.suffix}")
-
-
-def to_host(values: dict[str, Tensor]) -> dict[str, float]:
-    """0-d device tensors as floats, read in one transfer (one host synchronisation)."""
-    if not values:
-        return {}
-    numbers = torch.stack([torch.as_tensor(v).float().reshape(()) for v in values.values()])
-    return dict(zip(values, numbers.tolist(), strict=True))
 
 
 class NonFiniteError(RuntimeError):
@@ -203,70 +196,9 @@ class Runner:
         return stats
 
     def _rollout_stats(self, seg: Segment) -> dict[str, float]:
-        """Segment means of the reward and of each reward term, and finished episodes' stats.
-
-        Terms come from `info["reward_terms"]`, lengths from `info["episode_steps"]` where done;
-        episode sums (rsl_rl's "mean reward") run on across segments. Everything is reduced on
-        the device and read by the host once; episode means appear only when one finished.
-        """
-        d = seg.data
-        out: dict[str, Tensor] = {
-            "reward/total": d["reward"].mean(),
-            "filter/fire_rate": d["fired"].float().mean(),
-        }
-        terms = [i["reward_terms"] for i in seg.infos if "reward_terms" in i]
-        for name in terms[0] if terms else ():
-            out[f"reward/{name}"] = torch.stack([t[name] for t in terms]).float().mean()
-        # The tracking terms are those with an error (`info["errors"]`): their sum is the
-        # tracking reward, which exploration's action-rate penalty does not mask.
-        tracked = [
-            n
-            for n in (seg.infos[0].get("errors", {}) if seg.infos else {})
-            if n in (terms[0] if terms else {})
-        ]
-        per_step = {"return": d["reward"]}
-        if tracked:
-            out["reward/tracking"] = sum(out[f"reward/{n}"] for n in tracked)
-            per_step["tracking_return"] = torch.stack(
-                [sum(t[n] for n in tracked) for t in terms], dim=1
-            )
-        episodes = self._episode_stats(seg, per_step)
-        host = to_host(out | episodes | self._fallen_stats(seg))
-        finished = host.pop("episode/count")
-        for name in episodes:
-            if name != "episode/count" and finished == 0:
-                host.pop(name)
-        return host
-
-    def _episode_stats(self, seg: Segment, per_step: dict[str, Tensor]) -> dict[str, Tensor]:
-        """Means over the episodes that finished in the segment: each sum, and the length.
-
-        Device tensors, with their number as `episode/count` (the means are 0 when it is 0).
-        """
-        d, out = seg.data, {}
-        count = d["done"].sum()
-        for name, values in per_step.items():
-            total, count, self.episode_sums[name] = episode_totals(
-                values, d["done"], self.episode_sums[name]
-            )
-            out[f"episode/{name}"] = total / count.clamp_min(1)
-        if seg.infos and "episode_steps" in seg.infos[0]:
-            steps = torch.stack([i["episode_steps"] for i in seg.infos], dim=1)
-            length = torch.where(d["done"], steps, 0).sum()
-            out["episode/length"] = length.float() / count.clamp_min(1)
-        out["episode/count"] = count
-        return out
-
-    def _fallen_stats(self, seg: Segment) -> dict[str, Tensor]:
-        """Fallen-start episodes that finished in the segment, and those that had recovered."""
-        if not seg.infos or "fallen_start" not in seg.infos[0]:
-            return {}
-        stack = lambda key: torch.stack([i[key] for i in seg.infos], dim=1)  # noqa: E731
-        finished = stack("fallen_start") & seg.data["done"]
-        return {
-            "fallen/episodes": finished.sum(),
-            "fallen/recovered": (finished & ~stack("recovering")).sum(),
-        }
+        """The segment's logged scalars (`bwm.train.stats.rollout_stats`), read once."""
+        stats, self.episode_sums = rollout_stats(seg, self.episode_sums)
+        return stats
 
     # ---- the 3.5 schedule ----------------------------------------------------------------
     def advance_schedule(self, stats: dict[str, float]) -> dict[str, float]:
