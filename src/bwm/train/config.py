@@ -19,7 +19,7 @@ from typing import Literal
 
 from bwm.env.config import EnvCfg
 from bwm.model.config import ModelCfg
-from bwm.observations import FRAME_DIM, STATE_DIM
+from bwm.observations import frame_dim, state_dim
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,13 +129,13 @@ class FallenCurriculumCfg:
 def interface_sizes(env: EnvCfg, num_joints: int) -> dict[str, int]:
     """The network sizes an environment and a robot imply (paper: 440, 67, 29, 64).
 
-    The window has `window_frames` (10) frames of `FRAME_DIM` (44 = J + 15) values; s_t is
-    `STATE_DIM` (67 = 9 + 2 J); the action one value per joint; the latent size is the
-    observation config's.
+    The window has `window_frames` (10) frames of `frame_dim` (44 = J + 15) values; s_t is
+    `state_dim` (67 = 9 + 2 J); the action one value per joint; the latent size is the
+    observation config's (`bwm.observations` derives the per-frame layout from J).
     """
     return {
-        "window_dim": env.observations.window_frames * FRAME_DIM,
-        "state_dim": STATE_DIM,
+        "window_dim": env.observations.window_frames * frame_dim(num_joints),
+        "state_dim": state_dim(num_joints),
         "action_dim": num_joints,
         "latent_dim": env.observations.latent_dim,
     }
