@@ -137,8 +137,11 @@ class MujocoSim(StateViews):
 
     def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
         """Teleport envs (ids or mask) to qpos, qvel; clear warmstarts; forward."""
+        rows = _rows(env_ids)
+        if not rows:  # a mask with nothing to write (most training steps)
+            return
         qpos_np, qvel_np = _np(qpos), _np(qvel)
-        for row, i in _rows(env_ids):
+        for row, i in rows:
             m, d = self.models[i], self.datas[i]
             d.qpos[:] = qpos_np[row]
             d.qvel[:] = qvel_np[row]
@@ -150,8 +153,11 @@ class MujocoSim(StateViews):
 
     def set_velocity(self, env_ids: torch.Tensor, qvel: torch.Tensor) -> None:
         """Write qvel of envs (ids or mask) and clear their warmstarts; the next step uses it."""
+        rows = _rows(env_ids)
+        if not rows:
+            return
         qvel_np = _np(qvel)
-        for row, i in _rows(env_ids):
+        for row, i in rows:
             self.datas[i].qvel[:] = qvel_np[row]
             self.datas[i].qacc_warmstart[:] = 0.0
 
@@ -163,10 +169,13 @@ class MujocoSim(StateViews):
         half_extents: torch.Tensor,
     ) -> None:
         """Pose and size the K slots of envs (ids or mask): (B, K, 3), (B, K, 4), (B, K, 3)."""
+        rows = _rows(env_ids)
+        if not rows:
+            return
         c, q, h = _np(centers), _np(quats), _np(half_extents)
         rbound, aabb_half = box_bounds(h)
         g = self._box_geoms
-        for row, i in _rows(env_ids):
+        for row, i in rows:
             m, d = self.models[i], self.datas[i]
             d.mocap_pos[self._box_mocap] = c[row]
             d.mocap_quat[self._box_mocap] = q[row]
@@ -186,9 +195,12 @@ class MujocoSim(StateViews):
         torque_w: torch.Tensor,
     ) -> None:
         """Persistent world-frame force and torque (B, nb, 3) at the bodies' CoMs (ids or mask)."""
+        rows = _rows(env_ids)
+        if not rows:
+            return
         wrench = _np(torch.cat([force_w, torque_w], dim=-1))
         b = body_ids.cpu().numpy()
-        for row, i in _rows(env_ids):
+        for row, i in rows:
             self.datas[i].xfrc_applied[b] = wrench[row]
 
     def set_model_field(
