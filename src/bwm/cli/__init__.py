@@ -30,6 +30,9 @@ register_command("demo", "bwm.cli.demo", "demo", "Run the whole pipeline on the 
 register_command(
     "data samples", "bwm.cli.data", "samples", "Fetch and import the real sample clips."
 )
+register_command(
+    "data peers", "bwm.cli.data", "peers", "Fetch the released peer policies (holosoma ONNX)."
+)
 register_command("motion info", "bwm.cli.motion", "info", "Summarise and validate motion files.")
 register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
 register_command("train", "bwm.cli.train", "train", "Train a policy with sequence-level PPO.")
@@ -42,6 +45,9 @@ register_command("sweep", "bwm.cli.eval", "sweep_cmd", "Sweep the safety radius 
 register_command("play", "bwm.cli.play", "play", "Run the policy live at 50 Hz on a motion file.")
 register_command("serve", "bwm.cli.play", "serve", "Drive the policy from a WebSocket stream.")
 register_command("motion import", "bwm.cli.motion", "import_", "Import motion files into a corpus.")
+register_command(
+    "checkpoint upgrade", "bwm.cli.checkpoint", "upgrade", "Convert an old pickled checkpoint."
+)
 register_command("annotate", "bwm.cli.annotate", "annotate", "Annotate clips with terrain boxes.")
 
 
