@@ -49,6 +49,7 @@ register_command(
     "checkpoint upgrade", "bwm.cli.checkpoint", "upgrade", "Convert an old pickled checkpoint."
 )
 register_command("annotate", "bwm.cli.annotate", "annotate", "Annotate clips with terrain boxes.")
+register_command("retarget", "bwm.cli.retarget", "retarget", "Retarget human motion to the G1.")
 
 
 def _usage() -> str:
