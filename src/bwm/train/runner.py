@@ -20,7 +20,9 @@ from bwm.train import distributed as dist
 from bwm.train.config import TrainCfg
 from bwm.train.gae import compute_gae
 from bwm.train.ppo import adapt_learning_rate, gaussian_kl, surrogate_loss, value_loss
-from bwm.train.rollout import Segment, as_obs_dict, collect, episode_sums, value_segment
+from bwm.train.rollout import Segment, as_obs_dict, collect, value_segment
+from bwm.train.schedule import FallenCurriculum, should_switch
+from bwm.train.stats import rollout_stats, to_host
 
 
 def rank_path(path: Path, rank: int) -> Path:
@@ -53,8 +55,16 @@ class Runner:
         corpus_hash: str = "",
         writer=None,
         obs: dict | None = None,
+        make_env=None,
     ) -> None:
+        """The runner of one run.
+
+        `make_env(phase, ceiling_rad)` builds the environment of a schedule phase (needed only
+        when `cfg.schedule` is on); `obs` is `env`'s first observation if already reset.
+        """
         self.cfg, self.env, self.policy, self.writer = cfg, env, policy, writer
+        self.make_env, self.phase = make_env, 1
+        self.curriculum = FallenCurriculum(cfg.curriculum, cfg.env.fallen.max_inclination_rad)
         self.corpus_hash = corpus_hash
         self.device = torch.device(cfg.device)
         # fused: one kernel over all parameters; on the CPU 5x faster than the per-tensor loop.
@@ -101,7 +111,7 @@ class Runner:
                 for k, v in stats.items():
                     sums[k] = sums.get(k, 0.0) + v.detach()
                 count += 1
-        return {k: float(v) / count for k, v in sums.items()}
+        return to_host({k: v / count for k, v in sums.items()})
 
     def _minibatch(self, seg: Segment, ids: Tensor, adv: Tensor, returns: Tensor) -> dict:
         ppo = self.cfg.ppo
@@ -190,58 +200,54 @@ class Runner:
         return stats
 
     def _rollout_stats(self, seg: Segment) -> dict[str, float]:
-        """Segment means of the reward and of each reward term, and finished episodes' stats.
+        """The segment's logged scalars (`bwm.train.stats.rollout_stats`), read once."""
+        stats, self.episode_sums = rollout_stats(seg, self.episode_sums)
+        return stats
 
-        Terms come from `info["reward_terms"]`, lengths from `info["episode_steps"]` where done;
-        episode sums (rsl_rl's "mean reward") run on across segments.
-        """
-        d = seg.data
+    # ---- the 3.5 schedule ----------------------------------------------------------------
+    def advance_schedule(self, stats: dict[str, float]) -> dict[str, float]:
+        """After an iteration: feed the curriculum, switch phase when due; returns the log."""
+        # Fallen starts exist in phase 2, or throughout without a schedule.
+        fallen_phase = self.phase == 2 or not self.cfg.schedule.enabled
+        if (
+            fallen_phase
+            and "fallen/episodes" in stats
+            and self.curriculum.update(stats["fallen/episodes"], stats["fallen/recovered"])
+        ):
+            self._hand_ceiling()
+        if should_switch(self.cfg.schedule, self.phase, self.iteration, stats):
+            self.enter_phase(2)
         out = {
-            "reward/total": float(d["reward"].mean()),
-            "filter/fire_rate": float(d["fired"].float().mean()),
+            "fallen/max_inclination_rad": self.curriculum.ceiling_rad,
+            "schedule/phase": self.phase,
         }
-        terms = [i["reward_terms"] for i in seg.infos if "reward_terms" in i]
-        for name in terms[0] if terms else ():
-            out[f"reward/{name}"] = float(torch.stack([t[name] for t in terms]).float().mean())
-        # The tracking terms are those with an error (`info["errors"]`): their sum is the
-        # tracking reward, which exploration's action-rate penalty does not mask.
-        tracked = [
-            n
-            for n in (seg.infos[0].get("errors", {}) if seg.infos else {})
-            if n in (terms[0] if terms else {})
-        ]
-        per_step = {"return": d["reward"]}
-        if tracked:
-            out["reward/tracking"] = sum(out[f"reward/{n}"] for n in tracked)
-            per_step["tracking_return"] = torch.stack(
-                [sum(t[n] for n in tracked) for t in terms], dim=1
-            )
-        out.update(self._episode_stats(seg, per_step))
-        return out
+        rate = self.curriculum.rate()
+        return out if rate is None else out | {"fallen/recovery_rate": rate}
 
-    def _episode_stats(self, seg: Segment, per_step: dict[str, Tensor]) -> dict[str, float]:
-        """Means over the episodes that finished in the segment: each sum, and the length."""
-        d, out = seg.data, {}
-        for name, values in per_step.items():
-            finished, self.episode_sums[name] = episode_sums(
-                values, d["done"], self.episode_sums[name]
-            )
-            if finished.numel():
-                out[f"episode/{name}"] = float(finished.float().mean())
-        lengths = [
-            i["episode_steps"][done]
-            for i, done in zip(seg.infos, d["done"].unbind(1), strict=True)
-            if "episode_steps" in i
-        ]
-        if lengths and sum(len(x) for x in lengths):
-            out["episode/length"] = float(torch.cat(lengths).float().mean())
-        return out
+    def _hand_ceiling(self) -> None:
+        setter = getattr(self.env, "set_fallen_curriculum", None)
+        if setter is not None:
+            setter(self.curriculum.ceiling_rad)
+
+    def enter_phase(self, phase: int) -> None:
+        """Rebuild the environment for schedule `phase` and start fresh episodes in it."""
+        if self.make_env is None:
+            raise RuntimeError("the schedule needs the runner's make_env to rebuild the env")
+        old, self.env = self.env, self.make_env(phase, self.curriculum.ceiling_rad)
+        if hasattr(old, "close"):
+            old.close()
+        self.phase = phase
+        self.obs = as_obs_dict(self.env.reset())
+        if hasattr(self.policy, "set_num_envs"):
+            self.policy.set_num_envs(self.obs["state"].shape[0])
+        self.episode_sums = self._zero_episode_sums()
 
     # ---- the run -------------------------------------------------------------------------
     def learn(self, progress=None) -> list[dict[str, float]]:
         """Run until `cfg.iterations`; checkpoint every `save_interval` and at the end."""
         while self.iteration < self.cfg.iterations:
             stats = self.iterate()
+            stats.update(self.advance_schedule(stats))
             self.history.append(stats)
             if self.writer is not None and dist.rank() == 0:
                 for k, v in stats.items():
@@ -272,6 +278,8 @@ class Runner:
             "optimizer": self.optimizer.state_dict(),
             "lr": self.lr,
             "iteration": self.iteration,
+            "phase": self.phase,
+            "curriculum": self.curriculum.state(),
             **self.local_state(),
             "history": self.history,
             "train_cfg": self.cfg,
@@ -311,6 +319,10 @@ class Runner:
         self.policy.load_state_dict(ck["policy"])
         self.optimizer.load_state_dict(ck["optimizer"])
         self.lr, self.iteration, self.history = ck["lr"], ck["iteration"], ck["history"]
+        if "curriculum" in ck:
+            self.curriculum.load_state(ck["curriculum"])
+        if ck.get("phase", 1) != self.phase:
+            self.enter_phase(ck["phase"])
         self._load_local(self._local_checkpoint(Path(path), ck))
         self.last_good = Path(path)
 
