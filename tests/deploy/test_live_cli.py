@@ -46,13 +46,17 @@ def test_play_records_a_video(
     except RenderError as exc:
         pytest.skip(str(exc))
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))
-    out = tmp_path / "play.mp4"
-    assert (
-        play(checkpoint_path, motion=standing_file, live=LiveOptions(duration_s=0.3), record=out)
-        == 0
-    )
+    out, still = tmp_path / "play.mp4", tmp_path / "play.png"
+    live = LiveOptions(duration_s=0.3)
+    assert play(checkpoint_path, motion=standing_file, live=live, record=out, still=still) == 0
     assert out.is_file() and out.stat().st_size > 0
-    assert f"wrote {out}" in capsys.readouterr().out
+    assert f"wrote {out} and {still}" in capsys.readouterr().out
+    import imageio.v3 as iio
+
+    frames, picture = iio.imread(out, index=None), iio.imread(still)
+    # The still is the video's middle frame (up to the video codec's loss).
+    middle = frames[len(frames) // 2].astype(float)
+    assert picture.shape == middle.shape and abs(picture - middle).mean() < 8.0
 
 
 def test_serve_runs_a_stream_and_reports(checkpoint_path, capsys, monkeypatch, one_thread):

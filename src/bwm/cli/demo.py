@@ -119,6 +119,7 @@ def demo(
     from bwm.cli.annotate import annotate_samples
     from bwm.cli.eval import run_eval, sweep_cmd
     from bwm.eval.config import EvalCfg
+    from bwm.eval.peers.files import fetch_peers
     from bwm.eval.splits import SPLITS, SplitCfg, build_splits
 
     out = out.resolve()
@@ -137,9 +138,37 @@ def demo(
     build_splits(replace(corpus, root=manifest.parent), split_dir, SplitCfg(seed=0))
     print(f"\n== 3. train: {iterations} iterations each on the training split, CPU")
     ckpts = _train(split_dir / "train" / "manifest.json", out, iterations, num_envs)
-    print("\n== 4. evaluate: the four splits in MuJoCo (Table 3)")
-    policies = ["hold", str(ckpts["bwm"]), str(ckpts["mlp"])]
+    trained = ", ".join(map(str, ckpts.values()))
+    print(f"trained checkpoints (a pipeline check, not evaluated): {trained}")
+    print("\n== 4. evaluate: the four splits in MuJoCo, evaluation physics (Table 3)")
+    fetch_peers(root)
+    policies = ["hold", "holosoma-wbt", "pretrained"]
     run_eval(policies, split_dir, list(SPLITS), EvalCfg(), out / "eval")
-    print("\n== 5. the safety radius (Figure 6)")
-    sweep_cmd(ckpts["bwm"], split_dir=split_dir, radii="1,3,inf", out=out / "sweep")
+    print("\n== 5. watch: the pretrained tracker on a held-out clip")
+    _watch(split_dir, out / "video")
+    print("\n== 6. the safety radius (Figure 6)")
+    sweep_cmd(Path("pretrained"), split_dir=split_dir, radii="1,3,inf", out=out / "sweep")
     return 0
+
+
+def _watch(split_dir: Path, out: Path) -> None:
+    """`bwm play pretrained` on the first Standard clip, recorded to MP4 and a still PNG."""
+    import io
+    import sys
+
+    from bwm.cli.play import LiveOptions, play
+    from bwm.motion.corpus import load_corpus
+
+    standard = load_corpus(split_dir / "standard" / "manifest.json")
+    clip = standard.clips[0]
+    stdin, sys.stdin = sys.stdin, io.StringIO("")  # no console R_safe input in the demo
+    try:
+        play(
+            Path("pretrained"),
+            motion=standard.path(clip.motion),
+            live=LiveOptions(),
+            record=out / f"pretrained_{clip.name}.mp4",
+            still=out / f"pretrained_{clip.name}.png",
+        )
+    finally:
+        sys.stdin = stdin

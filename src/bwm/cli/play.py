@@ -139,6 +139,7 @@ def play(
     motion: Path,
     live: Live = LiveOptions(),
     record: Path | None = None,
+    still: Path | None = None,
     terrain: Path | None = None,
     viewer_port: int | None = None,
     csv_fps: float = 30.0,  # bwm.motion.io.LAFAN_CSV_FPS (a literal keeps --help import-free)
@@ -150,6 +151,7 @@ def play(
         motion: Any motion file the readers accept (.npz, .csv, .pkl).
         live: Options `bwm serve` shares (radius, robot, duration, threads, pinning).
         record: Also write an MP4 of the rollout with the reference ghost (rendered after).
+        still: With `record`, also write the video's middle frame as a PNG.
         terrain: Terrain boxes (.json) the motion was annotated with.
         viewer_port: Also serve the web viewer on this port.
         csv_fps: Frame rate of a .csv motion (the LAFAN1-G1 convention is 30).
@@ -185,8 +187,9 @@ def play(
             np.stack(recorder.ref),
             record,
             mocap=(plant.sim.datas[0].mocap_pos, plant.sim.datas[0].mocap_quat),
+            still_path=still,
         )
-        print(f"wrote {out}")
+        print(f"wrote {out}" + (f" and {still}" if still is not None else ""))
     plant.close()
     return 0
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bwm.atomic import atomic_write
 from bwm.deploy.loop import Snapshot
 
 GL_BACKENDS = ("egl", "osmesa")
@@ -136,6 +137,7 @@ def render_rollout(
     out_path: str | Path,
     cfg: RenderCfg | None = None,
     mocap: tuple[np.ndarray, np.ndarray] | None = None,
+    still_path: str | Path | None = None,
 ) -> Path:
     """Render a rollout to MP4: the robot, and the reference as a ghost.
 
@@ -146,6 +148,7 @@ def render_rollout(
         out_path: The .mp4 to write (written to a temporary name, then renamed).
         cfg: Video settings.
         mocap: Terrain slot poses (mocap_pos, mocap_quat) to show, e.g. the plant's data's.
+        still_path: Also write the middle frame as a PNG here (for a page or a report).
 
     Raises:
         RenderError: Without an offscreen OpenGL context.
@@ -165,15 +168,19 @@ def render_rollout(
     tmp = out_path.with_name(f".{out_path.stem}.tmp.mp4")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     try:
+        middle = len(robot_qpos) // 2
         with imageio.get_writer(tmp, fps=cfg.fps, macro_block_size=1) as writer:
-            for q, qr in zip(robot_qpos, ref_qpos, strict=True):
+            for i, (q, qr) in enumerate(zip(robot_qpos, ref_qpos, strict=True)):
                 data.qpos[:], ghost.qpos[:] = q, qr
                 mujoco.mj_forward(model, data)
                 mujoco.mj_kinematics(model, ghost)
                 cam.lookat[:] = q[:3]
                 renderer.update_scene(data, cam, scene_option=opt)
                 _add_ghost(renderer, model, ghost, opt, cfg.ghost_rgba)
-                writer.append_data(renderer.render())
+                frame = renderer.render()
+                writer.append_data(frame)
+                if still_path is not None and i == middle:
+                    atomic_write(still_path, lambda p, f=frame: imageio.imwrite(p, f, format="png"))
         os.replace(tmp, out_path)
     finally:
         renderer.close()
