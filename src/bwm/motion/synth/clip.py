@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import pickle
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
 
@@ -16,7 +16,8 @@ from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.motion.synth import kinds
 from bwm.motion.synth.ik import solve
-from bwm.motion.synth.plan import FPS, FootShape, Plan, foot_shape
+from bwm.motion.synth.noise import NoiseCfg, Sole, glitch, perturb_targets
+from bwm.motion.synth.plan import FPS, FootShape, Plan, foot_shape, sole_capsules
 from bwm.motion.synth.traj import yaw_quat
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
@@ -25,6 +26,8 @@ from bwm.terrain.annotate.sampling import sample_links, to_world
 
 SYNTH_VERSION = 8
 """Bump when a change alters generated clips, so cached ones are regenerated."""
+NOISE_VERSION = 1
+"""Bump when a change alters only the noisy clips."""
 SEAT_RANGE_M = (0.40, 0.50)
 SEAT_HALF_WIDTH_M = 0.16
 SEAT_DEPTH_M = 0.40
@@ -53,7 +56,9 @@ SEAT_LINKS = ("pelvis", "left_hip_roll_link", "right_hip_roll_link")
 below the pelvis sphere once the thighs are flexed, so they are the buttocks."""
 
 
-def _seat(rng: np.random.Generator, shape: FootShape, rm: RobotModel, name: str) -> tuple:
+def _seat(
+    rng: np.random.Generator, shape: FootShape, rm: RobotModel, name: str, noise=None
+) -> tuple:
     height = rng.uniform(*SEAT_RANGE_M)
     state = rng.bit_generator.state
     targets, seat_x, seated = kinds.seat_targets(rng, shape, height)
@@ -87,7 +92,25 @@ def _seat(rng: np.random.Generator, shape: FootShape, rm: RobotModel, name: str)
         np.array([(front - back) / 2, SEAT_HALF_WIDTH_M, top / 2]),
     )
     meta = {"height_m": float(top), "front_m": float(front), "seat_x_m": float(seat_x)}
+    if noise is not None:
+        # The seat stays where the clean clip sat; the noisy clip sits a little off it.
+        motion, drawn = _noisy_solve(rm, _sink_seated(targets, seated, noise[0]), name, *noise)
+        meta |= drawn
     return motion, Plan(targets, (box,), "seat", meta)
+
+
+def _sink_seated(targets, seated: np.ndarray, rng: np.random.Generator):
+    """Targets with the seated pelvis a little lower or higher (blended in and out)."""
+    weight = np.convolve(seated.astype(float), np.ones(15) / 15, mode="same")
+    pelvis = targets.pelvis_pos.copy()
+    pelvis[:, 2] += rng.uniform(-0.01, 0.01) * weight
+    return replace(targets, pelvis_pos=pelvis)
+
+
+def _noisy_solve(rm, targets, name, rng, cfg: NoiseCfg):
+    noisy, drawn = perturb_targets(targets, Sole(*sole_capsules(rm)), FPS, rng, cfg)
+    motion, frames = glitch(solve(rm, noisy, FPS, name), rng, cfg)
+    return motion, drawn | {"glitch_frames": frames}
 
 
 def _surface(rm: RobotModel, motion: Motion, links: tuple[str, ...]):
@@ -107,9 +130,11 @@ BUILDERS: dict[str, Callable[[np.random.Generator, FootShape], Plan]] = {
     "step": kinds.step_box,
     "stairs": kinds.stairs,
     "flat": kinds.flat,
+    "platform": kinds.platform,
 }
-KINDS = ("step", "seat", "stairs", "flat")
-"""Clip kinds: box step-up and down, seat, staircase, flat ground."""
+KINDS = ("step", "seat", "stairs", "flat", "platform")
+"""Clip kinds: box step-up and down, seat, staircase, flat ground, walk onto a platform (new
+kinds go last: a kind's index seeds its clips)."""
 
 
 @cache
@@ -151,22 +176,29 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def generate(kind: str, seed: int) -> SynthClip:
-    """Build one clip without the cache."""
+def generate(kind: str, seed: int, noise: NoiseCfg | None = None) -> SynthClip:
+    """Build one clip without the cache; with `noise`, the same scene under retargeting noise."""
     if kind not in KINDS:
         raise ValueError(f"unknown clip kind {kind!r}; kinds are {KINDS}")
     rm = _robot_model()
     rng = np.random.default_rng([SYNTH_VERSION, KINDS.index(kind), seed])
-    shape, name = foot_shape(rm), f"synth_{kind}_{seed:04d}"
+    # The noise has its own stream, so a noisy clip shares its clean twin's scene.
+    noise_rng = np.random.default_rng([SYNTH_VERSION, KINDS.index(kind), seed, NOISE_VERSION])
+    shape = foot_shape(rm)
+    name = f"synth_{kind}{'_noisy' if noise else ''}_{seed:04d}"
+    drawn = {}
     if kind == "seat":
-        motion, plan = _seat(rng, shape, rm, name)
+        motion, plan = _seat(rng, shape, rm, name, noise and (noise_rng, noise))
     else:
         plan = BUILDERS[kind](rng, shape)
-        motion = solve(rm, plan.targets, FPS, name)
+        if noise is None:
+            motion = solve(rm, plan.targets, FPS, name)
+        else:
+            motion, drawn = _noisy_solve(rm, plan.targets, name, noise_rng, noise)
     yaw, offset = rng.uniform(-np.pi, np.pi), np.append(rng.uniform(-1.0, 1.0, 2), 0.0)
     motion, boxes = _place(motion, plan.boxes, yaw, offset)
     terrain = Terrain(boxes, (), f"bwm.motion.synth:{kind}:{seed}", {"version": SYNTH_VERSION})
-    meta = {**plan.meta, "yaw_rad": yaw, "offset_m": offset.tolist()}
+    meta = {**plan.meta, **drawn, "yaw_rad": yaw, "offset_m": offset.tolist(), "noisy": bool(noise)}
     links = get_robot("g1").contact_links_default + SEAT_LINKS[1:] if kind == "seat" else ()
     return SynthClip(kind, seed, motion, terrain, plan.label, meta, links, _stance(plan))
 
@@ -185,27 +217,32 @@ def cache_root() -> Path:
     return Path(os.environ.get("BWM_CACHE", Path.home() / ".cache" / "bwm")) / "synth"
 
 
-def make_clip(kind: str, seed: int, *, use_cache: bool = True) -> SynthClip:
-    """One procedural clip of `kind` ("step", "seat", "stairs", "flat") drawn from `seed`.
+def make_clip(kind: str, seed: int, *, noisy: bool = False, use_cache: bool = True) -> SynthClip:
+    """One procedural clip of `kind` (one of `KINDS`) drawn from `seed`.
 
     Args:
         kind: One of `KINDS`.
         seed: Any non-negative integer; the same (kind, seed) always gives the same clip.
+        noisy: The same scene performed under retargeting noise (`bwm.motion.synth.noise`,
+            default `NoiseCfg`); its terrain is the clean clip's.
         use_cache: Read and write the on-disk cache (IK takes about a second per clip).
     """
-    path = cache_root() / f"v{SYNTH_VERSION}" / f"{kind}_{seed}.pkl"
+    stem = f"{kind}_noisy{NOISE_VERSION}_{seed}" if noisy else f"{kind}_{seed}"
+    path = cache_root() / f"v{SYNTH_VERSION}" / f"{stem}.pkl"
     if use_cache and path.is_file():
         try:
             with path.open("rb") as f:
                 return pickle.load(f)
         except (OSError, pickle.UnpicklingError, EOFError, AttributeError):
             pass  # A truncated or stale cache entry is regenerated below.
-    clip = generate(kind, seed)
+    clip = generate(kind, seed, NoiseCfg() if noisy else None)
     if use_cache:
         atomic_write_bytes(path, pickle.dumps(clip))
     return clip
 
 
-def make_clips(kind: str, count: int, first_seed: int = 0) -> list[SynthClip]:
+def make_clips(
+    kind: str, count: int, first_seed: int = 0, *, noisy: bool = False
+) -> list[SynthClip]:
     """`count` clips of one kind with consecutive seeds."""
-    return [make_clip(kind, first_seed + i) for i in range(count)]
+    return [make_clip(kind, first_seed + i, noisy=noisy) for i in range(count)]

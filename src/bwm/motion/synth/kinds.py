@@ -1,7 +1,8 @@
-"""The procedural clip kinds: step onto a box and down, sit on a seat, climb stairs, flat.
+"""The procedural clip kinds: box step, seat, stairs, flat ground, platform walk.
 
-Each builder draws its dimensions from the generator and returns a local `Plan`. Ranges are
-the issue's: box 10-40 cm, seat 40-50 cm, 3-6 treads of rise 10-20 cm and run 25-35 cm.
+Each builder draws its dimensions from the generator and returns a local `Plan`. Ranges: box
+10-40 cm, seat 40-50 cm, 3-6 treads of rise 10-20 cm and run 25-35 cm, platform 15-35 cm high
+and 1.1-1.4 m long.
 """
 
 from __future__ import annotations
@@ -47,6 +48,24 @@ def step_box(rng: np.random.Generator, shape: FootShape) -> Plan:
     more, t_end = sequence([0.0], shape, int(rng.integers(2)), t_end + HOLD_S, SWING_S, PAUSE_S)
     start = two_feet(0.0, stand_z(shape, 0.0))
     targets = walk_targets(start, steps + more, t_end + HOLD_S, PELVIS_ABOVE_ANKLE_M)
+    box = block(edge, edge + depth, half_w, height)
+    return Plan(targets, (box,), "platform", {"height_m": height})
+
+
+PLATFORM_RANGE_M = (0.15, 0.35)
+"""Heights of the platform walked onto."""
+
+
+def platform(rng: np.random.Generator, shape: FootShape) -> Plan:
+    """Step up onto a long platform and walk a few strides along it."""
+    height = rng.uniform(*PLATFORM_RANGE_M)
+    edge, depth, half_w = rng.uniform(0.28, 0.32), rng.uniform(1.1, 1.4), rng.uniform(0.4, 0.6)
+    on_box = edge + 0.03 - shape.x_min_m
+    stride = rng.uniform(0.2, 0.28)
+    holds = [(on_box + stride * i, height) for i in range(int(rng.integers(3, 5)))]
+    steps, t_end = sequence(holds, shape, int(rng.integers(2)), HOLD_S, SWING_S, PAUSE_S)
+    start = two_feet(0.0, stand_z(shape, 0.0))
+    targets = walk_targets(start, steps, t_end + HOLD_S, PELVIS_ABOVE_ANKLE_M)
     box = block(edge, edge + depth, half_w, height)
     return Plan(targets, (box,), "platform", {"height_m": height})
 

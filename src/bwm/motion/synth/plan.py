@@ -44,19 +44,26 @@ class FootShape:
         return 0.5 * (self.x_min_m + self.x_max_m)
 
 
-def foot_shape(rm: RobotModel) -> FootShape:
-    """Measure the sole from the collision capsules of the first foot body."""
+def sole_capsules(rm: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    """Axis ends (K, 3) in the ankle frame and radii (K,) of the first foot's capsules."""
     m = rm.model
     body = int(rm.body_ids(rm.robot.foot_bodies[:1])[0])
-    pts = []
+    ends, radii = [], []
     for g in np.flatnonzero(m.geom_bodyid == body):
         mat = np.empty(9)
         mujoco.mju_quat2Mat(mat, m.geom_quat[g])
         axis = mat.reshape(3, 3)[:, 2] * m.geom_size[g][1]
-        r = m.geom_size[g][0]
-        for end in (m.geom_pos[g] + axis, m.geom_pos[g] - axis):
-            pts += [end + r * np.array(d) for d in ((1, 0, 0), (-1, 0, 0), (0, 0, -1))]
-    pts = np.array(pts)
+        ends += [m.geom_pos[g] + axis, m.geom_pos[g] - axis]
+        radii += [m.geom_size[g][0]] * 2
+    return np.array(ends), np.array(radii)
+
+
+def foot_shape(rm: RobotModel) -> FootShape:
+    """Measure the sole from the collision capsules of the first foot body."""
+    ends, radii = sole_capsules(rm)
+    pts = np.concatenate(
+        [ends + radii[:, None] * np.array(d) for d in ((1, 0, 0), (-1, 0, 0), (0, 0, -1))]
+    )
     return FootShape(-pts[:, 2].min(), pts[:, 0].min(), pts[:, 0].max())
 
 

@@ -82,6 +82,16 @@ class AnnotateCfg:
     """Clusters or split parts with fewer points give no box."""
     max_split_depth: int = 4
     """Recursion limit of the splitting."""
+    merge_angle_deg: float = 15.0
+    """Boxes merge into one surface only if their normals agree within this ..."""
+    merge_height_m: float = 0.04
+    """... their tops lie within this along their mean normal (stair rises are 10 cm or more) ..."""
+    merge_gap_m: float = 0.20
+    """... their points come this close (two feet side by side on one tread are 17 cm apart),
+    and the merged box clears the robot."""
+    max_boxes: int = 16
+    """Per-clip box budget: the simulator's box slots (`bwm.sim.scene.SceneCfg.num_box_slots`);
+    beyond it the least-supported boxes are merged, and a clip still over it is reported."""
     max_drop_m: float = 0.015
     """A fitted box that cuts the robot is first sunk up to this far along its normal."""
     expand_max_m: float = 0.10
@@ -112,5 +122,7 @@ class AnnotateCfg:
             raise ValueError("AnnotateCfg needs 0 < decel_min_frames <= decel_window_frames")
         if not 0 < self.fill_ratio < 1:
             raise ValueError("AnnotateCfg.fill_ratio must lie in (0, 1)")
+        if self.max_boxes < 1 or self.merge_angle_deg < 0 or self.merge_height_m < 0:
+            raise ValueError("AnnotateCfg needs max_boxes >= 1 and non-negative merge bounds")
         if self.min_contact_frames < 1 or self.cluster_min_samples < 1:
             raise ValueError("AnnotateCfg frame and sample counts must be at least 1")

@@ -54,7 +54,26 @@ def expand_box(
             normal before it is shrunk instead.
     """
     rot, center, half = box.rotation, box.center.copy(), box.half_extents.copy()
-    big = half + np.array([max_m, max_m, 0.0])
+    safe = _guard(box, a, b, radius, max_m, tolerance_m, max_drop_m)
+    center = _sink(safe, center, half, rot[:, 2], max_drop_m, iters)
+    if not safe(center, half):
+        scale = _bisect(lambda s: safe(center, half * [s, s, 1]), 0.0, 1.0, iters)
+        if scale < 0.1:
+            return None
+        half = half * [scale, scale, 1]
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            center, half = _grow_side(safe, center, half, rot[:, axis] * sign, axis, max_m, iters)
+    return Box(center, box.quat, half)
+
+
+def _guard(box: Box, a, b, radius, max_m: float, tolerance_m: float, max_drop_m: float):
+    """safe(center, half): whether the box at that place and size clears the robot.
+
+    Only primitives near the largest box the search may reach are kept.
+    """
+    rot, center = box.rotation, box.center
+    big = box.half_extents + np.array([max_m, max_m, 0.0])
     # The search may also sink the box, so the pruning box reaches that deep too.
     big[2] += max_drop_m / 2
     # A primitive whose segment stays farther than radius + circumradius from the centre can
@@ -68,7 +87,11 @@ def expand_box(
     def safe(c: np.ndarray, h: np.ndarray) -> bool:
         return _safe(aa, bb, rr, c, rot, h, tolerance_m)
 
-    normal = rot[:, 2]
+    return safe
+
+
+def _sink(safe, center: np.ndarray, half: np.ndarray, normal, max_drop_m: float, iters: int):
+    """The centre sunk along `normal` just enough to be safe (unchanged if it cannot be)."""
     if not safe(center, half) and safe(center - max_drop_m * normal, half):
         # Sink the box just enough: a contact point's mean position can sit a few
         # millimetres above where a rolling capsule dips at other frames.
@@ -76,15 +99,26 @@ def expand_box(
             lambda d: safe(center - (max_drop_m - d) * normal, half), 0.0, max_drop_m, iters
         )
         center = center - drop * normal
-    if not safe(center, half):
-        scale = _bisect(lambda s: safe(center, half * [s, s, 1]), 0.0, 1.0, iters)
-        if scale < 0.1:
-            return None
-        half = half * [scale, scale, 1]
-    for axis in (0, 1):
-        for sign in (1.0, -1.0):
-            center, half = _grow_side(safe, center, half, rot[:, axis] * sign, axis, max_m, iters)
-    return Box(center, box.quat, half)
+    return center
+
+
+def settle_box(
+    box: Box,
+    a: np.ndarray,
+    b: np.ndarray,
+    radius: np.ndarray,
+    *,
+    iters: int,
+    tolerance_m: float,
+    max_drop_m: float,
+) -> Box | None:
+    """The box sunk along its normal just enough to clear the robot, or None if it cannot.
+
+    Unlike `expand_box` it never shrinks the box: it tells whether a footprint can hold.
+    """
+    safe = _guard(box, a, b, radius, 0.0, tolerance_m, max_drop_m)
+    center = _sink(safe, box.center, box.half_extents, box.normal, max_drop_m, iters)
+    return Box(center, box.quat, box.half_extents) if safe(center, box.half_extents) else None
 
 
 def _grow_side(safe, center, half, step, axis, max_m, iters):

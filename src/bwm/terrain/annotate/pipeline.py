@@ -21,6 +21,15 @@ from bwm.terrain.annotate.labels import terrain_label
 from bwm.terrain.annotate.penetration import penetration_keep
 from bwm.terrain.annotate.replay import geom_poses, replay
 from bwm.terrain.annotate.sampling import sample_links
+from bwm.terrain.annotate.surfaces import (
+    Merger,
+    Part,
+    fit_budget,
+    lowest_drop,
+    merge_parts,
+    placements,
+    surface_box,
+)
 
 
 @dataclass(frozen=True)
@@ -39,6 +48,8 @@ class AnnotateResult:
     """Links whose points made each box."""
     timings_s: dict[str, float] = field(default_factory=dict)
     """Seconds per stage."""
+    overflow: int = 0
+    """Boxes beyond `AnnotateCfg.max_boxes` that merging could not remove (0: within it)."""
 
 
 class _Clock:
@@ -76,7 +87,13 @@ def _candidates(rm, motion, cfg, links, clock):
     min_z = np.where(is_foot, foot_z, cfg.min_support_normal_z)
     ok = np.flatnonzero(candidate_mask(con.point, con.support_normal, min_z, cfg.floor_height_m))
     ok = ok[voxel_dedup(con.point[ok], cfg.voxel_m)]
-    return segments, con.point[ok], con.support_normal[ok], np.array(links)[link[ok]]
+    return (
+        segments,
+        con.point[ok],
+        con.support_normal[ok],
+        np.array(links)[link[ok]],
+        placements(link[ok], con.start[ok], con.end[ok]),
+    )
 
 
 def annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg | None = None) -> AnnotateResult:
@@ -101,7 +118,7 @@ def annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg | None = None) -> 
 def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResult:
     links = cfg.contact_links or rm.robot.contact_links_default
     clock = _Clock()
-    (a, b, r), points, normals, plinks = _candidates(rm, motion, cfg, links, clock)
+    (a, b, r), points, normals, plinks, place = _candidates(rm, motion, cfg, links, clock)
     kept = penetration_keep(
         points,
         normals,
@@ -113,7 +130,7 @@ def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResul
         cfg.penetration_tolerance_m,
     )
     clock.lap("penetration")
-    p, n, pl = points[kept], normals[kept], plinks[kept]
+    p, n, pl, place = points[kept], normals[kept], plinks[kept], place[kept]
     labels = cluster_points(
         p,
         n,
@@ -123,31 +140,56 @@ def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResul
         min_samples=cfg.cluster_min_samples,
     )
     clock.lap("clustering")
-    boxes, box_links = _boxes(rm, cfg, p, n, pl, labels, (a, b, r))
-    clock.lap("fit_expand")
+    merger = Merger(p, n, place, np.isin(pl, rm.robot.foot_bodies), (a, b, r), cfg)
+    parts = _parts(merger, labels)
+    clock.lap("fit")
+    parts = fit_budget(merge_parts(parts, merger), merger, cfg.max_boxes)
+    clock.lap("merge")
+    boxes, box_links = _expand(parts, merger, pl)
+    clock.lap("expand")
+    overflow = max(len(boxes) - cfg.max_boxes, 0)
     terrain = Terrain(tuple(boxes), tuple(links), motion.source or motion.name, _params(cfg))
     label = terrain_label(boxes, box_links, rm.robot.foot_bodies, cfg.seat_links)
-    return AnnotateResult(terrain, label, points, kept, plinks, box_links, clock.times)
+    return AnnotateResult(
+        terrain, label, points, kept, plinks, box_links, clock.times, overflow=overflow
+    )
 
 
-def _boxes(rm, cfg, p, n, pl, labels, segments) -> tuple[list, list[set[str]]]:
-    """Fit, split and expand the boxes of every cluster; each with the links that made it."""
-    boxes, box_links = [], []
+def _parts(m: Merger, labels: np.ndarray) -> list[Part]:
+    """Fit and split every cluster; each part's box from the robust surface statistics."""
+    parts = []
     for k in range(labels.max(initial=-1) + 1):
         members = np.flatnonzero(labels == k)
-        feet = np.isin(pl[members], rm.robot.foot_bodies)
-        for box, idx in fit_cluster(p[members], n[members], cfg, feet=feet):
-            grown = expand_box(
-                box,
-                *segments,
-                max_m=cfg.expand_max_m,
-                iters=cfg.expand_iters,
-                tolerance_m=cfg.penetration_tolerance_m,
-                max_drop_m=cfg.max_drop_m,
+        fits = fit_cluster(m.points[members], m.normals[members], m.cfg, feet=m.feet[members])
+        for fitted, idx in fits:
+            ids = members[idx]
+            box = surface_box(
+                m.points[ids],
+                m.normals[ids],
+                m.place[ids],
+                m.feet[ids],
+                m.cfg.box_thickness_m,
+                fitted.normal,
             )
-            if grown is not None:
-                boxes.append(grown)
-                box_links.append(set(pl[members[idx]].tolist()))
+            parts.append(Part(ids, box))
+    return parts
+
+
+def _expand(parts: list[Part], m: Merger, pl: np.ndarray) -> tuple[list, list[set[str]]]:
+    """Grow every box as far as the robot allows; each with the links that made it."""
+    boxes, box_links = [], []
+    for part in parts:
+        grown = expand_box(
+            part.box,
+            *m.segments,
+            max_m=m.cfg.expand_max_m,
+            iters=m.cfg.expand_iters,
+            tolerance_m=m.cfg.penetration_tolerance_m,
+            max_drop_m=lowest_drop(part.box, m.points[part.idx], m.cfg),
+        )
+        if grown is not None:
+            boxes.append(grown)
+            box_links.append(set(pl[part.idx].tolist()))
     return boxes, box_links
 
 

@@ -1,0 +1,197 @@
+"""Stage 7b: one box per surface, its top robust to noisy stance heights, within a budget.
+
+Real retargets stand on one surface at heights that differ by centimetres between steps, so
+clustering and splitting leave several small boxes per surface. Here they are merged before
+the expansion: two parts merge when their normals agree within `merge_angle_deg`, their tops
+lie within `merge_height_m` of each other along their mean normal, their points come within
+`merge_gap_m` of each other, and the merged box can be placed without cutting the robot. A
+part is the points of one fitted box; a placement is one touch of one link (its samples'
+contact intervals overlap in time).
+
+The merged box's normal is the median of its placements' normals, and its top is the median
+over placements of each placement's lowest point (the paper puts the top at the lowest
+point of all, which on noisy data is the deepest outlier); the penetration guard may then sink
+it down to the lowest point. When a clip still has more boxes than the simulator has slots,
+the least-supported boxes (fewest placements, then fewest points) are merged into their
+nearest coplanar neighbour first; what cannot be merged is reported, never dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.spatial import cKDTree
+
+from bwm.terrain import Box
+from bwm.terrain.annotate.config import AnnotateCfg
+from bwm.terrain.annotate.expansion import settle_box
+from bwm.terrain.annotate.fitting import mean_normal, plane_frame, refined_normal
+
+
+def placements(link: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Placement id per point: same link and contact intervals that overlap, shape (P,)."""
+    out = np.empty(len(link), int)
+    order = np.lexsort((start, link))
+    current, reach, prev_link = -1, -1, None
+    for i in order:
+        if link[i] != prev_link or start[i] >= reach:
+            current, reach, prev_link = current + 1, end[i], link[i]
+        reach = max(reach, end[i])
+        out[i] = current
+    return out
+
+
+@dataclass
+class Part:
+    """Points that one box is fitted to."""
+
+    idx: np.ndarray
+    """Indices into the clip's kept points, shape (K,)."""
+    box: Box
+
+    def support(self, place: np.ndarray) -> tuple[int, int]:
+        """(placements, points) behind the part: what "least supported" orders by."""
+        return len(np.unique(place[self.idx])), len(self.idx)
+
+
+def surface_box(
+    points: np.ndarray,
+    normals: np.ndarray,
+    place: np.ndarray,
+    feet: np.ndarray,
+    thick_m: float,
+    normal: np.ndarray | None = None,
+) -> Box:
+    """The thin box of one surface, its top the median of its placements' lowest points.
+
+    Args:
+        points: The surface's points (K, 3).
+        normals: Their support normals (K, 3).
+        place: Their placement ids (K,).
+        feet: Which come from feet (K,).
+        thick_m: Box thickness.
+        normal: The normal when already known (a part of a cluster keeps the cluster's).
+    """
+    ids, inv = np.unique(place, return_inverse=True)
+    # Each placement is shifted along the mean normal so that its lowest point sits at the
+    # median of them: the normal is then fitted to the lowest envelope of all placements
+    # together, and height jitter between steps cannot pass for a tilt.
+    n0 = mean_normal(normals)
+    height = points @ n0
+    lows = np.array([height[inv == k].min() for k in range(len(ids))])
+    aligned = points - np.outer(lows[inv] - np.median(lows), n0)
+    n = refined_normal(n0, aligned, normals, bool(feet.mean() > 0.5)) if normal is None else normal
+    rot = plane_frame(n, points)
+    local = points @ rot
+    lows = [local[place == p, 2].min() for p in ids]
+    top = float(np.median(lows))
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    mid = 0.5 * (lo + hi)
+    mid[2] = top - 0.5 * thick_m
+    half = np.maximum(0.5 * (hi - lo), 0.005)
+    half[2] = 0.5 * thick_m
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, rot.reshape(-1))
+    return Box(rot @ mid, quat, half)
+
+
+def lowest_drop(box: Box, points: np.ndarray, cfg: AnnotateCfg) -> float:
+    """How far the guard may sink a box: to its lowest point, plus the usual allowance."""
+    below = (box.top_center - points) @ box.normal
+    return float(max(below.max(initial=0.0), 0.0)) + cfg.max_drop_m
+
+
+@dataclass(frozen=True)
+class Merger:
+    """What merging needs of the clip: its points, normals, placements and the robot."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    place: np.ndarray
+    feet: np.ndarray
+    segments: tuple[np.ndarray, np.ndarray, np.ndarray]
+    cfg: AnnotateCfg
+
+    def fit(self, idx: np.ndarray) -> Box | None:
+        """The settled surface box of these points (None when it cannot clear the robot)."""
+        p, cfg = self.points[idx], self.cfg
+        box = surface_box(
+            p, self.normals[idx], self.place[idx], self.feet[idx], cfg.box_thickness_m
+        )
+        return settle_box(
+            box,
+            *self.segments,
+            iters=cfg.expand_iters,
+            tolerance_m=cfg.penetration_tolerance_m,
+            max_drop_m=lowest_drop(box, p, cfg),
+        )
+
+    def coplanar(self, a: Part, b: Part, scale: float = 1.0) -> bool:
+        """Normals within the angle and each top within the height of the other's plane."""
+        cos = a.box.normal @ b.box.normal
+        if cos < np.cos(np.radians(self.cfg.merge_angle_deg * scale)):
+            return False
+        # Along the mean normal: one tilted foot placement must not tilt the other's plane.
+        mean = a.box.normal + b.box.normal
+        gap = abs((b.box.top_center - a.box.top_center) @ mean) / np.linalg.norm(mean)
+        return gap <= self.cfg.merge_height_m * scale
+
+    def gap(self, a: Part, b: Part) -> float:
+        """Smallest distance between the two parts' points."""
+        d, _ = cKDTree(self.points[a.idx]).query(self.points[b.idx], k=1)
+        return float(d.min())
+
+    def merged(self, a: Part, b: Part) -> Part | None:
+        """The two parts as one, or None when their merged box would cut the robot."""
+        idx = np.concatenate([a.idx, b.idx])
+        box = self.fit(idx)
+        return None if box is None else Part(idx, box)
+
+
+def merge_parts(parts: list[Part], m: Merger) -> list[Part]:
+    """Merge coplanar, touching parts, closest pairs first, until none merges."""
+    parts = list(parts)
+    while True:
+        pairs = sorted(
+            (m.gap(a, b), i, j)
+            for i, a in enumerate(parts)
+            for j, b in enumerate(parts[i + 1 :], i + 1)
+            if m.coplanar(a, b)
+        )
+        for gap, i, j in pairs:
+            if gap > m.cfg.merge_gap_m:
+                break
+            union = m.merged(parts[i], parts[j])
+            if union is not None:
+                parts = [p for k, p in enumerate(parts) if k not in (i, j)] + [union]
+                break
+        else:
+            return parts
+
+
+def fit_budget(parts: list[Part], m: Merger, budget: int) -> list[Part]:
+    """Merge the least-supported parts into their nearest looser-coplanar neighbour."""
+    parts = list(parts)
+    tried: set[int] = set()
+    while len(parts) > budget:
+        order = sorted(
+            (k for k in range(len(parts)) if id(parts[k]) not in tried),
+            key=lambda k: parts[k].support(m.place),
+        )
+        if not order:
+            break
+        k = order[0]
+        weak = parts[k]
+        others = sorted(
+            (m.gap(weak, p), j) for j, p in enumerate(parts) if j != k and m.coplanar(weak, p, 2.0)
+        )
+        for _, j in others:
+            union = m.merged(weak, parts[j])
+            if union is not None:
+                parts = [p for i, p in enumerate(parts) if i not in (k, j)] + [union]
+                break
+        else:
+            tried.add(id(weak))
+    return parts
