@@ -4,7 +4,7 @@ Real retargets do not stand where the terrain is: each foot placement sits a lit
 low, tilted, and slides; capture runs at 120 Hz and is resampled to 50 Hz; a frame now and
 then is wrong. `perturb_targets` puts that into a clip's IK targets (so the solved motion
 stays kinematically consistent) and `glitch` into the solved motion; the true terrain stays
-the clean one. The defaults reproduce the stance statistics of `bwm.motion.synth.stance`
+the clean one. The defaults reproduce the stance statistics of `bwm.synth.stance`
 measured on the real sample clips (see docs/terrain.md, where the figures are listed):
 `MEASURED` holds them and the tests compare generated clips against it.
 """
@@ -17,9 +17,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from bwm.motion.motion import Motion
-from bwm.motion.synth.ik import Targets
-from bwm.motion.synth.stance import StanceSummary
-from bwm.motion.synth.traj import min_jerk
+from bwm.synth.ik import Targets
+from bwm.synth.stance import StanceSummary
+from bwm.synth.traj import min_jerk
 
 MEASURED = StanceSummary(
     stances=246,

@@ -14,17 +14,17 @@ import numpy as np
 from bwm.atomic import atomic_write_bytes
 from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
-from bwm.motion.synth import kinds
-from bwm.motion.synth.ik import solve
-from bwm.motion.synth.noise import NoiseCfg, Sole, glitch, perturb_targets
-from bwm.motion.synth.plan import FPS, FootShape, Plan, foot_shape, sole_capsules
-from bwm.motion.synth.traj import yaw_quat
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
+from bwm.synth import kinds
+from bwm.synth.ik import solve
+from bwm.synth.noise import NoiseCfg, Sole, glitch, perturb_targets
+from bwm.synth.plan import FPS, FootShape, Plan, foot_shape, sole_capsules
+from bwm.synth.traj import yaw_quat
 from bwm.terrain import Box, Terrain
 from bwm.terrain.annotate.sampling import sample_links, to_world
 
-SYNTH_VERSION = 8
+SYNTH_VERSION = 9
 """Bump when a change alters generated clips, so cached ones are regenerated."""
 NOISE_VERSION = 1
 """Bump when a change alters only the noisy clips."""
@@ -197,7 +197,7 @@ def generate(kind: str, seed: int, noise: NoiseCfg | None = None) -> SynthClip:
             motion, drawn = _noisy_solve(rm, plan.targets, name, noise_rng, noise)
     yaw, offset = rng.uniform(-np.pi, np.pi), np.append(rng.uniform(-1.0, 1.0, 2), 0.0)
     motion, boxes = _place(motion, plan.boxes, yaw, offset)
-    terrain = Terrain(boxes, (), f"bwm.motion.synth:{kind}:{seed}", {"version": SYNTH_VERSION})
+    terrain = Terrain(boxes, (), f"bwm.synth:{kind}:{seed}", {"version": SYNTH_VERSION})
     meta = {**plan.meta, **drawn, "yaw_rad": yaw, "offset_m": offset.tolist(), "noisy": bool(noise)}
     links = get_robot("g1").contact_links_default + SEAT_LINKS[1:] if kind == "seat" else ()
     return SynthClip(kind, seed, motion, terrain, plan.label, meta, links, _stance(plan))
@@ -223,7 +223,7 @@ def make_clip(kind: str, seed: int, *, noisy: bool = False, use_cache: bool = Tr
     Args:
         kind: One of `KINDS`.
         seed: Any non-negative integer; the same (kind, seed) always gives the same clip.
-        noisy: The same scene performed under retargeting noise (`bwm.motion.synth.noise`,
+        noisy: The same scene performed under retargeting noise (`bwm.synth.noise`,
             default `NoiseCfg`); its terrain is the clean clip's.
         use_cache: Read and write the on-disk cache (IK takes about a second per clip).
     """
@@ -233,7 +233,7 @@ def make_clip(kind: str, seed: int, *, noisy: bool = False, use_cache: bool = Tr
         try:
             with path.open("rb") as f:
                 return pickle.load(f)
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError):
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
             pass  # A truncated or stale cache entry is regenerated below.
     clip = generate(kind, seed, NoiseCfg() if noisy else None)
     if use_cache:
