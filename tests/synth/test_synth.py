@@ -24,7 +24,13 @@ def test_same_seed_same_clip():
 
 
 def test_labels_and_supports_match_the_kind(clip):
-    expected = {"step": "platform", "seat": "seat", "stairs": "stairs", "flat": "flat"}
+    expected = {
+        "step": "platform",
+        "seat": "seat",
+        "stairs": "stairs",
+        "flat": "flat",
+        "platform": "platform",
+    }
     assert clip.label == expected[clip.kind]
     assert (len(clip.terrain.boxes) == 0) == (clip.kind == "flat")
     if clip.kind == "stairs":

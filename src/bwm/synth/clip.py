@@ -26,7 +26,7 @@ from bwm.terrain.annotate.sampling import sample_links, to_world
 
 SYNTH_VERSION = 9
 """Bump when a change alters generated clips, so cached ones are regenerated."""
-NOISE_VERSION = 1
+NOISE_VERSION = 2
 """Bump when a change alters only the noisy clips."""
 SEAT_RANGE_M = (0.40, 0.50)
 SEAT_HALF_WIDTH_M = 0.16

@@ -163,3 +163,54 @@ def boxes_surface(boxes) -> Surface:
         return best
 
     return surface
+
+
+NOT_STANDING = ("fallAndGetUp",)
+"""Sample clips whose still feet are not stances (a fall lies on the floor)."""
+ON_TOES = ("motion_crawl_slope",)
+"""Sample clips whose feet stand on their toes by posture (a crawl): their heights and slides
+count, their tilts do not."""
+
+
+def sample_figures(corpus, rm: RobotModel) -> StanceSummary:
+    """Stance figures of the real sample clips: every clip but a fall, on its floor or mesh.
+
+    Heights and slides pool all of them (the crawl's feet on its ramp mesh included); tilts
+    pool the flat-footed ones.
+    """
+    from bwm.motion.io import read_motion
+    from bwm.terrain.mesh import read_obj, surface_below
+
+    stats, flat = [], []
+    for clip in corpus.clips:
+        if clip.name.startswith(NOT_STANDING):
+            continue
+        surface = floor
+        if clip.terrain and clip.terrain.endswith(".obj"):
+            mesh = read_obj(corpus.path(clip.terrain))
+            surface = _mesh_surface(mesh, surface_below)
+        motion = read_motion(corpus.path(clip.motion), rm.robot.joint_names)
+        st = stance_stats(rm, motion, surface)
+        stats.append(st)
+        if clip.name not in ON_TOES:
+            flat.append(st)
+    both, level = summarize(stats), summarize(flat)
+    return StanceSummary(
+        both.stances,
+        both.height_spread_m,
+        both.height_p95_m,
+        level.tilt_p50_deg,
+        level.tilt_p95_deg,
+        both.slide_p50_m,
+        both.slide_p95_m,
+    )
+
+
+def _mesh_surface(mesh, surface_below) -> Surface:
+    """A mesh's top below a point, or the floor where the mesh is not."""
+
+    def surface(xy: np.ndarray) -> tuple[float, np.ndarray]:
+        z, n = surface_below(mesh, xy)
+        return (float(z), n) if z > 0.0 else floor(xy)
+
+    return surface

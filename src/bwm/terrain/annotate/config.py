@@ -89,6 +89,10 @@ class AnnotateCfg:
     merge_gap_m: float = 0.20
     """... their points come this close (two feet side by side on one tread are 17 cm apart),
     and the merged box clears the robot."""
+    level_snap_deg: float = 6.0
+    """A fitted support within this of level is taken level: supports are level more often
+    than not, and a retargeted foot stands tilted by up to about 5 degrees (docs/terrain.md);
+    the crawl clip's 12.6 degree ramp stays a ramp."""
     max_boxes: int = 16
     """Per-clip box budget: the simulator's box slots (`bwm.sim.scene.SceneCfg.num_box_slots`);
     beyond it the least-supported boxes are merged, and a clip still over it is reported."""

@@ -170,6 +170,7 @@ def _parts(m: Merger, labels: np.ndarray) -> list[Part]:
                 m.feet[ids],
                 m.cfg.box_thickness_m,
                 fitted.normal,
+                m.cfg.level_snap_deg,
             )
             parts.append(Part(ids, box))
     return parts

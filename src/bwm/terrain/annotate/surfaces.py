@@ -8,8 +8,11 @@ lie within `merge_height_m` of each other along their mean normal, their points 
 part is the points of one fitted box; a placement is one touch of one link (its samples'
 contact intervals overlap in time).
 
-The merged box's normal is the median of its placements' normals, and its top is the median
-over placements of each placement's lowest point (the paper puts the top at the lowest
+The merged box's normal is fitted to the lowest envelope of its placements after each is
+shifted so that their lowest points agree (height jitter between steps cannot pass for a
+tilt), and taken level within `level_snap_deg` of vertical (human-made supports are level,
+and a retarget's feet tilt by a few degrees: docs/terrain.md); its top is the median over
+placements of each placement's lowest point (the paper puts the top at the lowest
 point of all, which on noisy data is the deepest outlier); the penetration guard may then sink
 it down to the lowest point. When a clip still has more boxes than the simulator has slots,
 the least-supported boxes (fewest placements, then fewest points) are merged into their
@@ -63,6 +66,7 @@ def surface_box(
     feet: np.ndarray,
     thick_m: float,
     normal: np.ndarray | None = None,
+    level_snap_deg: float = 0.0,
 ) -> Box:
     """The thin box of one surface, its top the median of its placements' lowest points.
 
@@ -73,6 +77,7 @@ def surface_box(
         feet: Which come from feet (K,).
         thick_m: Box thickness.
         normal: The normal when already known (a part of a cluster keeps the cluster's).
+        level_snap_deg: A normal within this of vertical is taken as vertical.
     """
     ids, inv = np.unique(place, return_inverse=True)
     # Each placement is shifted along the mean normal so that its lowest point sits at the
@@ -83,6 +88,8 @@ def surface_box(
     lows = np.array([height[inv == k].min() for k in range(len(ids))])
     aligned = points - np.outer(lows[inv] - np.median(lows), n0)
     n = refined_normal(n0, aligned, normals, bool(feet.mean() > 0.5)) if normal is None else normal
+    if n[2] >= np.cos(np.radians(level_snap_deg)):
+        n = np.array([0.0, 0.0, 1.0])
     rot = plane_frame(n, points)
     local = points @ rot
     lows = [local[place == p, 2].min() for p in ids]
@@ -114,11 +121,17 @@ class Merger:
     segments: tuple[np.ndarray, np.ndarray, np.ndarray]
     cfg: AnnotateCfg
 
-    def fit(self, idx: np.ndarray) -> Box | None:
+    def fit(self, idx: np.ndarray, normal: np.ndarray | None = None) -> Box | None:
         """The settled surface box of these points (None when it cannot clear the robot)."""
         p, cfg = self.points[idx], self.cfg
         box = surface_box(
-            p, self.normals[idx], self.place[idx], self.feet[idx], cfg.box_thickness_m
+            p,
+            self.normals[idx],
+            self.place[idx],
+            self.feet[idx],
+            cfg.box_thickness_m,
+            normal,
+            cfg.level_snap_deg,
         )
         return settle_box(
             box,
@@ -146,7 +159,13 @@ class Merger:
     def merged(self, a: Part, b: Part) -> Part | None:
         """The two parts as one, or None when their merged box would cut the robot."""
         idx = np.concatenate([a.idx, b.idx])
-        box = self.fit(idx)
+        normal = None
+        if self.feet[idx].mean() <= 0.5:
+            # Round links (buttocks, knees) say nothing of the support's tilt in their lowest
+            # points (`fitting.shape_normal`): the parts' normals are averaged instead.
+            normal = len(a.idx) * a.box.normal + len(b.idx) * b.box.normal
+            normal /= np.linalg.norm(normal)
+        box = self.fit(idx, normal)
         return None if box is None else Part(idx, box)
 
 
