@@ -31,3 +31,22 @@ def test_terrain_records_links_and_parameters(g1_model):
     assert result.terrain.params["normal_speed_mps"] == 0.2
     assert set(result.timings_s) >= {"replay", "contacts", "penetration", "clustering"}
     assert "<geom" in result.terrain.to_mjcf()
+
+
+@pytest.mark.parametrize("seed", FAST_SEEDS)
+@pytest.mark.parametrize("kind", KINDS)
+def test_noisy_procedural_clip_is_annotated_correctly(g1_model, kind, seed):
+    from bwm.synth.audit import audit_clip
+
+    verdict = audit_clip(g1_model, kind, seed, noisy=True)
+    assert verdict.correct, verdict
+    assert verdict.boxes <= AnnotateCfg().max_boxes
+
+
+def test_a_clip_over_the_budget_is_reported_not_truncated(g1_model):
+    clip = make_clip("stairs", 0)
+    full = annotate(g1_model, clip.motion)
+    tight = annotate(g1_model, clip.motion, AnnotateCfg(max_boxes=1))
+    # Treads 10 cm or more apart never merge: all boxes stay and the excess is reported.
+    assert len(tight.terrain.boxes) == len(full.terrain.boxes) > 1
+    assert tight.overflow == len(full.terrain.boxes) - 1 and full.overflow == 0

@@ -179,9 +179,7 @@ def merge_parts(parts: list[Part], m: Merger) -> list[Part]:
             for j, b in enumerate(parts[i + 1 :], i + 1)
             if m.coplanar(a, b)
         )
-        for gap, i, j in pairs:
-            if gap > m.cfg.merge_gap_m:
-                break
+        for _, i, j in (p for p in pairs if p[0] <= m.cfg.merge_gap_m):
             union = m.merged(parts[i], parts[j])
             if union is not None:
                 parts = [p for k, p in enumerate(parts) if k not in (i, j)] + [union]

@@ -1,0 +1,116 @@
+"""One box per surface: placements, the robust top, merging, the box budget."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bwm.sim.scene import SceneCfg
+from bwm.terrain.annotate.config import AnnotateCfg
+from bwm.terrain.annotate.surfaces import (
+    Merger,
+    Part,
+    fit_budget,
+    merge_parts,
+    placements,
+    surface_box,
+)
+
+FAR = (np.full((1, 1, 3), 10.0), np.full((1, 1, 3), 10.0), np.array([0.01]))
+"""A robot that is nowhere near: one tiny sphere 10 m away."""
+
+
+def test_placements_are_overlapping_intervals_of_one_link():
+    link = np.array([0, 0, 0, 1, 0, 1])
+    start = np.array([10, 12, 40, 11, 45, 60])
+    end = np.array([30, 35, 60, 30, 50, 70])
+    got = placements(link, start, end)
+    # Link 0: [10, 35) is one touch, [40, 60) another; link 1 touches twice, apart.
+    assert got[0] == got[1] != got[2] == got[4]
+    assert got[3] != got[5] and len(set(got.tolist())) == 4
+
+
+def _patch(rng, x: float, y: float, z: float, n: int = 60) -> np.ndarray:
+    """A 20 x 6 cm sole print at height z."""
+    xy = rng.uniform([-0.1, -0.03], [0.1, 0.03], size=(n, 2)) + [x, y]
+    return np.c_[xy, np.full(n, z)]
+
+
+def test_the_top_is_the_median_of_the_placements_lowest_points(rng):
+    pts = np.concatenate([_patch(rng, 0.0, 0.0, z) for z in (0.30, 0.34, 0.31, 0.29, 0.33)])
+    place = np.repeat(np.arange(5), 60)
+    up = np.tile([0, 0, 1.0], (len(pts), 1))
+    box = surface_box(pts, up, place, np.ones(len(pts), bool), 0.01)
+    assert box.top_center[2] == pytest.approx(0.31)
+    np.testing.assert_allclose(box.normal, [0, 0, 1], atol=1e-9)
+
+
+def test_height_jitter_between_placements_does_not_tilt_the_surface(rng):
+    # Left foot 2 cm higher than the right one, 24 cm apart: a plane through all points
+    # would lean 4.8 degrees; each sole is level, and so is the surface.
+    pts = np.concatenate([_patch(rng, 0.0, 0.12, 0.32), _patch(rng, 0.0, -0.12, 0.30)])
+    place = np.repeat([0, 1], 60)
+    up = np.tile([0, 0, 1.0], (len(pts), 1))
+    box = surface_box(pts, up, place, np.ones(len(pts), bool), 0.01)
+    assert np.degrees(np.arccos(min(box.normal[2], 1.0))) < 0.5
+
+
+def _merger(pts, place, cfg=None) -> Merger:
+    up = np.tile([0, 0, 1.0], (len(pts), 1))
+    return Merger(pts, up, place, np.ones(len(pts), bool), FAR, cfg or AnnotateCfg())
+
+
+def _parts(m: Merger) -> list[Part]:
+    out = []
+    for k in np.unique(m.place):
+        idx = np.flatnonzero(m.place == k)
+        out.append(
+            Part(idx, surface_box(m.points[idx], m.normals[idx], m.place[idx], m.feet[idx], 0.01))
+        )
+    return out
+
+
+def test_coplanar_neighbours_merge_and_a_tread_above_does_not(rng):
+    pts = np.concatenate(
+        [
+            _patch(rng, 0.0, 0.12, 0.30),
+            _patch(rng, 0.0, -0.12, 0.32),  # same tread, other foot, 2 cm higher
+            _patch(rng, 0.3, 0.12, 0.45),  # the next tread, 15 cm up
+        ]
+    )
+    m = _merger(pts, np.repeat([0, 1, 2], 60))
+    merged = merge_parts(_parts(m), m)
+    assert len(merged) == 2
+    tops = sorted(p.box.top_center[2] for p in merged)
+    assert tops[0] == pytest.approx(0.31) and tops[1] == pytest.approx(0.45)
+
+
+def test_a_merge_that_would_cut_the_robot_is_refused(rng):
+    pts = np.concatenate([_patch(rng, 0.0, 0.15, 0.30), _patch(rng, 0.0, -0.15, 0.30)])
+    # A leg (vertical capsule, 3 cm radius) stands between the two prints, through the plane.
+    leg = (np.array([[[0.0, 0.0, 0.0]]]), np.array([[[0.0, 0.0, 0.6]]]), np.array([0.03]))
+    up = np.tile([0, 0, 1.0], (len(pts), 1))
+    m = Merger(pts, up, np.repeat([0, 1], 60), np.ones(len(pts), bool), leg, AnnotateCfg())
+    assert len(merge_parts(_parts(m), m)) == 2
+
+
+def test_the_budget_merges_the_least_supported_first_and_leaves_the_rest(rng):
+    # Three placements on one level 1 m apart (too far for an ordinary merge), one weak.
+    prints = [_patch(rng, x, 0.0, 0.30, n) for x, n in ((0.0, 60), (1.0, 60), (2.0, 10))]
+    m = _merger(np.concatenate(prints), np.repeat([0, 1, 2], [60, 60, 10]))
+    parts = merge_parts(_parts(m), m)
+    assert len(parts) == 3
+    two = fit_budget(parts, m, 2)
+    assert len(two) == 2 and sorted(len(p.idx) for p in two) == [60, 70]
+    # Nothing coplanar is left to merge with at a budget of 1 if the rest is a floor apart.
+    high = _merger(
+        np.concatenate([_patch(rng, 0.0, 0.0, 0.3), _patch(rng, 1.0, 0.0, 0.9)]),
+        np.repeat([0, 1], 60),
+    )
+    assert len(fit_budget(_parts(high), high, 1)) == 2
+
+
+def test_the_box_budget_is_the_simulators_slot_count():
+    assert AnnotateCfg().max_boxes == SceneCfg().num_box_slots
+    with pytest.raises(ValueError):
+        AnnotateCfg(max_boxes=0)
