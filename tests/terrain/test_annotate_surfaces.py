@@ -32,7 +32,7 @@ def test_placements_are_overlapping_intervals_of_one_link():
 
 def _patch(rng, x: float, y: float, z: float, n: int = 60) -> np.ndarray:
     """A 20 x 6 cm sole print at height z."""
-    xy = rng.uniform([-0.1, -0.03], [0.1, 0.03], size=(n, 2)) + [x, y]
+    xy = rng.uniform([-0.1, -0.03], [0.1, 0.03], size=(n, 2)) + np.array([x, y])
     return np.c_[xy, np.full(n, z)]
 
 

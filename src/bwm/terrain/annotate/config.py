@@ -93,6 +93,10 @@ class AnnotateCfg:
     """A fitted support within this of level is taken level: supports are level more often
     than not, and a retargeted foot stands tilted by up to about 5 degrees (docs/terrain.md);
     the crawl clip's 12.6 degree ramp stays a ramp."""
+    round_level_snap_deg: float = 10.0
+    """The same for supports found by round links only (buttocks, knees, hands): a capsule
+    resting on one end leans by several degrees on a level seat; 10 degrees is also where
+    `labels` stops calling a box level."""
     max_boxes: int = 16
     """Per-clip box budget: the simulator's box slots (`bwm.sim.scene.SceneCfg.num_box_slots`);
     beyond it the least-supported boxes are merged, and a clip still over it is reported."""

@@ -28,6 +28,7 @@ from bwm.terrain.annotate.surfaces import (
     lowest_drop,
     merge_parts,
     placements,
+    snap_deg,
     surface_box,
 )
 
@@ -170,7 +171,7 @@ def _parts(m: Merger, labels: np.ndarray) -> list[Part]:
                 m.feet[ids],
                 m.cfg.box_thickness_m,
                 fitted.normal,
-                m.cfg.level_snap_deg,
+                snap_deg(m.cfg, m.feet[ids]),
             )
             parts.append(Part(ids, box))
     return parts

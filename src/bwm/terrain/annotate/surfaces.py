@@ -104,6 +104,11 @@ def surface_box(
     return Box(rot @ mid, quat, half)
 
 
+def snap_deg(cfg: AnnotateCfg, feet: np.ndarray) -> float:
+    """The level snap of a surface: feet carry their support's tilt, round links less so."""
+    return cfg.level_snap_deg if feet.mean() > 0.5 else cfg.round_level_snap_deg
+
+
 def lowest_drop(box: Box, points: np.ndarray, cfg: AnnotateCfg) -> float:
     """How far the guard may sink a box: to its lowest point, plus the usual allowance."""
     below = (box.top_center - points) @ box.normal
@@ -131,7 +136,7 @@ class Merger:
             self.feet[idx],
             cfg.box_thickness_m,
             normal,
-            cfg.level_snap_deg,
+            snap_deg(cfg, self.feet[idx]),
         )
         return settle_box(
             box,
