@@ -69,7 +69,24 @@ def test_cli_annotates_a_corpus_and_updates_its_manifest(corpus, tmp_path, capsy
     assert updated.clip("broken").label is None
     assert load_terrain(updated.path(updated.clip("step").terrain)).boxes
     assert (out / "step.png").stat().st_size > 1000
-    assert "1 failed" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "1 failed" in printed
+    if "no 3D pictures" not in printed:  # Offscreen OpenGL is there: the 3D strip is too.
+        assert (out / "step_3d.png").stat().st_size > 1000
+
+
+def test_a_clip_over_the_box_budget_is_reported_and_kept_out_of_the_manifest(
+    corpus, tmp_path, g1_model
+):
+    clip = make_clip("stairs", 0)
+    write_npz(tmp_path / "stairs.npz", clip.motion, g1_model)
+    job = ClipJob("stairs", str(tmp_path / "stairs.npz"), str(tmp_path / "stairs.json"))
+    cfg = AnnotateCfg(max_boxes=1)
+    outcome = annotate_clip(job, cfg)
+    assert outcome.status == "overflow" and "1 slots" in outcome.error
+    assert load_terrain(job.out_path).params["overflow"] == outcome.boxes - 1
+    assert annotate_clip(job, cfg).status == "overflow"  # Also when up to date.
+    assert "1 overflow" in summary([outcome])
 
 
 def test_two_workers_give_the_same_boxes(corpus, tmp_path):

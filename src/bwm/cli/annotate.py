@@ -57,7 +57,8 @@ def annotate(
         workers: Parallel workers.
         backend: A local process pool, or the same per-clip function on a Ray cluster
             (`RAY_ADDRESS`; local Ray when unset; needs the `ray` extra).
-        plot: Also write one PNG per clip.
+        plot: Also write one PNG per clip (top and side views of contacts and boxes) and a
+            3D picture of the robot on its boxes at a few contact frames (`<clip>_3d.png`).
         robot: Robot the motions are retargeted to.
     """
     if not inputs:
@@ -73,8 +74,83 @@ def annotate(
     for corpus, manifest in corpora:
         names = {c.name for c in corpus.clips}
         update_manifest(corpus, [o for o in outcomes if o.name in names], manifest)
+    if plot:
+        _render_all(jobs, outcomes, robot)
     print(summary(outcomes))
-    return 1 if any(o.status == "failed" for o in outcomes) else 0
+    return 1 if any(o.status in ("failed", "overflow") for o in outcomes) else 0
+
+
+STILLS = 4
+"""Frames in the 3D picture of a clip."""
+
+
+def _render_all(jobs: list[ClipJob], outcomes, robot: str) -> None:
+    """A 3D picture per annotated clip next to its PNG (`<clip>_3d.png`), when GL is here."""
+    from bwm.deploy.render import RenderError
+
+    by_name = {j.name: j for j in jobs}
+    for o in outcomes:
+        if o.status == "failed":
+            continue
+        job = by_name[o.name]
+        try:
+            render_stills(job.motion_path, job.out_path, _stills_path(job), robot)
+        except RenderError as exc:
+            print(f"(no 3D pictures: {exc})")
+            return
+
+
+def _stills_path(job: ClipJob) -> Path:
+    return Path(job.plot_path).with_name(Path(job.plot_path).stem + "_3d.png")
+
+
+def render_stills(
+    motion_path: str | Path, terrain_path: str | Path, out: Path, robot: str = "g1"
+) -> Path:
+    """The annotated scene rendered offscreen at a few contact frames, side by side, as PNG.
+
+    Raises:
+        RenderError: Without an offscreen OpenGL context (the message names the fix).
+    """
+    import imageio.v2 as imageio
+    import mujoco
+
+    from bwm.atomic import atomic_write
+    from bwm.deploy.render import RenderError, select_gl_backend
+    from bwm.motion.io import read_motion
+    from bwm.robots import get_robot
+    from bwm.robots.model import RobotModel
+    from bwm.terrain import load_terrain
+    from bwm.terrain.scene3d import contact_frames, scene_model, scene_qpos
+
+    rm = RobotModel.build(get_robot(robot))
+    motion = read_motion(motion_path, rm.robot.joint_names, fps=50.0)
+    terrain = load_terrain(terrain_path)
+    model = scene_model(rm, terrain)
+    frames = contact_frames(rm, motion, terrain, STILLS)
+    select_gl_backend()
+    width, height = 480, 400
+    model.vis.global_.offwidth, model.vis.global_.offheight = width, height
+    try:
+        renderer = mujoco.Renderer(model, height, width)
+    except Exception as exc:  # MuJoCo raises plain errors for a missing GL context.
+        raise RenderError(f"no offscreen OpenGL context ({exc})") from None
+    data = mujoco.MjData(model)
+    cam = mujoco.MjvCamera()
+    cam.distance, cam.elevation = 3.0, -20.0
+    images = []
+    try:
+        for q in scene_qpos(rm, model, motion, frames):
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            cam.lookat[:] = [q[0], q[1], q[2] - 0.25]
+            cam.azimuth = 135.0
+            renderer.update_scene(data, cam)
+            images.append(renderer.render())
+    finally:
+        renderer.close()
+    atomic_write(out, lambda p: imageio.imwrite(p, np.concatenate(images, axis=1), format="png"))
+    return out
 
 
 def annotate_samples(corpus: Corpus, out_dir: Path) -> tuple[str, Corpus]:

@@ -45,7 +45,8 @@ class ClipOutcome:
 
     name: str
     status: str
-    """"done", "skipped" (up to date) or "failed"."""
+    """"done", "skipped" (up to date), "overflow" (more boxes than `AnnotateCfg.max_boxes`:
+    written, not entered in the manifest) or "failed"."""
     label: str | None = None
     boxes: int = 0
     frames: int = 0
@@ -81,6 +82,14 @@ def annotate_clip(job: ClipJob, cfg: AnnotateCfg, robot: str = "g1") -> ClipOutc
 
     if up_to_date(job, cfg):
         terrain = load_terrain(job.out_path)
+        if terrain.params.get("overflow"):
+            return ClipOutcome(
+                job.name,
+                "overflow",
+                terrain.params.get("label"),
+                len(terrain.boxes),
+                error=f"{len(terrain.boxes)} boxes, {cfg.max_boxes} slots",
+            )
         return ClipOutcome(
             job.name,
             "skipped",
@@ -93,7 +102,12 @@ def annotate_clip(job: ClipJob, cfg: AnnotateCfg, robot: str = "g1") -> ClipOutc
         rm = _robot_model(robot)
         motion = read_motion(job.motion_path, rm.robot.joint_names, fps=50.0)
         res = annotate(rm, motion, cfg)
-        params = {"cfg": json.loads(_cfg_key(cfg)), "label": res.label, "timings_s": res.timings_s}
+        params = {
+            "cfg": json.loads(_cfg_key(cfg)),
+            "label": res.label,
+            "timings_s": res.timings_s,
+            "overflow": res.overflow,
+        }
         terrain = replace(res.terrain, params=params)
         if job.plot_path:
             from bwm.terrain.plot import plot_annotation
@@ -104,6 +118,18 @@ def annotate_clip(job: ClipJob, cfg: AnnotateCfg, robot: str = "g1") -> ClipOutc
     except Exception as exc:  # One bad clip must not stop a corpus run; it is reported.
         detail = exc.problem if isinstance(exc, BwmInputError) else repr(exc)
         return ClipOutcome(job.name, "failed", error=detail or traceback.format_exc(limit=1))
+    if res.overflow:
+        # Written for a person to look at, but kept out of the manifest: the simulator has
+        # no slot for the extra boxes, and dropping some would leave supports out.
+        return ClipOutcome(
+            job.name,
+            "overflow",
+            res.label,
+            len(terrain.boxes),
+            motion.num_frames,
+            time.perf_counter() - t0,
+            f"{len(terrain.boxes)} boxes, {cfg.max_boxes} slots",
+        )
     return ClipOutcome(
         job.name,
         "done",
@@ -211,14 +237,15 @@ def summary(outcomes: list[ClipOutcome]) -> str:
     table = markdown_table(
         ["clip", "status", "label", "boxes", "frames", "real time", "error"], rows
     )
-    counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
+    statuses = ("done", "skipped", "overflow", "failed")
+    counts = {s: sum(o.status == s for o in outcomes) for s in statuses}
     return table + "\n" + ", ".join(f"{v} {k}" for k, v in counts.items())
 
 
 def update_manifest(corpus: Corpus, outcomes: list[ClipOutcome], manifest: Path) -> Corpus:
     """Record terrain files (relative to the manifest) and labels of successful clips."""
     for o in outcomes:
-        if o.status == "failed" or not o.out_path:
+        if o.status in ("failed", "overflow") or not o.out_path:
             continue
         rel = os.path.relpath(o.out_path, manifest.parent)
         corpus = corpus.with_clip(replace(corpus.clip(o.name), terrain=rel, label=o.label))
