@@ -36,9 +36,10 @@ def main() -> None:
                 row = audit_clip(rm, kind, seed, noisy)
                 rows.append(row)
                 if args.failures and not row.correct:
-                    print(json.dumps({k: v for k, v in row.__dict__.items()}, default=str))
-    print(audit_table(rows))
-    print(f"\n{len(rows)} clips in {time.perf_counter() - t0:.0f} s")
+                    print(json.dumps(row.__dict__, default=str), flush=True)
+            # The table so far after every kind: a cold run takes long on a small machine.
+            print(audit_table(rows), f"\n{time.perf_counter() - t0:.0f} s\n", flush=True)
+    print(f"{len(rows)} clips in {time.perf_counter() - t0:.0f} s")
 
 
 if __name__ == "__main__":
