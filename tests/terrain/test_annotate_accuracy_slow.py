@@ -1,27 +1,27 @@
-"""The issue's acceptance check: 50 procedural clips per kind, >= 95% correct, no box in the
-robot. Slow (minutes; generated clips are cached on disk): `pytest -m slow tests/terrain`."""
+"""The acceptance check: 50 procedural clips per kind, clean all correct, noisy >= 95% correct.
+
+Correct: every support found within 2.5 cm and 5 degrees, nothing spurious, no box in the
+robot by more than 5 mm, within the box budget. Slow (clip generation dominates a cold run;
+clips are cached on disk): `pytest -m slow tests/terrain`. `benchmarks/annotate_audit.py`
+prints the same audit as a table.
+"""
 
 from __future__ import annotations
 
 import pytest
 
-from bwm.synth import KINDS, make_clip
-from bwm.terrain.annotate import AnnotateCfg, annotate
-from bwm.terrain.audit import audit, min_robot_clearance
+from bwm.synth import KINDS
+from bwm.synth.audit import audit_clip
 
 CLIPS_PER_KIND = 50
-REQUIRED = 0.95
+REQUIRED = {False: 1.0, True: 0.95}
+"""Share of correct clips per noise level."""
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("noisy", [False, True], ids=["clean", "noisy"])
 @pytest.mark.parametrize("kind", KINDS)
-def test_95_percent_of_50_clips_correct(g1_model, kind):
-    correct, worst = 0, float("inf")
-    for seed in range(CLIPS_PER_KIND):
-        clip = make_clip(kind, seed)
-        cfg = AnnotateCfg(contact_links=clip.contact_links)
-        result = annotate(g1_model, clip.motion, cfg)
-        correct += audit(result.terrain, clip.terrain).correct
-        worst = min(worst, min_robot_clearance(g1_model, clip.motion, result.terrain))
-    assert correct >= REQUIRED * CLIPS_PER_KIND, f"{kind}: {correct}/{CLIPS_PER_KIND}"
-    assert worst >= -AnnotateCfg().penetration_tolerance_m
+def test_share_of_50_clips_correct(g1_model, kind, noisy):
+    rows = [audit_clip(g1_model, kind, seed, noisy) for seed in range(CLIPS_PER_KIND)]
+    wrong = [r.seed for r in rows if not r.correct]
+    assert len(rows) - len(wrong) >= REQUIRED[noisy] * CLIPS_PER_KIND, f"{kind}: seeds {wrong}"
