@@ -118,3 +118,15 @@ def test_clean_clips_stand_still_and_level(g1_model):
     clip = make_clip("stairs", 0)
     s = summarize([stance_stats(g1_model, clip.motion, boxes_surface(clip.terrain.boxes))])
     assert s.height_spread_m < 0.002 and s.tilt_p95_deg < 1.0 and s.slide_p95_m < 0.005
+
+
+@pytest.mark.samples
+def test_measured_figures_are_those_of_the_real_sample_clips(samples, g1_model):
+    from bwm.synth.stance import sample_figures
+
+    got = sample_figures(samples, g1_model)
+    assert got.stances == MEASURED.stances
+    for figure in ("height_spread_m", "height_p95_m", "tilt_p50_deg", "tilt_p95_deg"):
+        assert getattr(got, figure) == pytest.approx(getattr(MEASURED, figure), rel=0.02)
+    assert got.slide_p50_m == pytest.approx(MEASURED.slide_p50_m, rel=0.02)
+    assert got.slide_p95_m == pytest.approx(MEASURED.slide_p95_m, rel=0.02)
