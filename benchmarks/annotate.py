@@ -4,7 +4,7 @@ Runs the pipeline on procedural clips (and the real crawl clip when the samples 
 with the ankle links and with all contact links, then a small corpus with 1 and 2 workers.
 Every figure is the median of `--repeats` runs; the load average is printed with them, since
 another process on the machine changes them.
-Usage: python benchmarks/annotate.py [--clips N] [--repeats R]
+Usage: python benchmarks/annotate.py [--clips N] [--repeats R] [--kinds step,seat,...]
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from bwm.terrain.annotate import AnnotateCfg, annotate
 from bwm.terrain.corpus_run import ClipJob, run_jobs
 
 
-def _clips(n: int):
-    return [make_clip(kind, seed) for kind in KINDS for seed in range(n)]
+def _clips(n: int, kinds: tuple[str, ...]):
+    return [make_clip(kind, seed) for kind in kinds for seed in range(n)]
 
 
 def per_clip(rm: RobotModel, motions, links: tuple[str, ...]) -> tuple[float, dict]:
@@ -64,9 +64,10 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--clips", type=int, default=3, help="procedural clips per kind")
     parser.add_argument("--repeats", type=int, default=3, help="runs per figure (median)")
+    parser.add_argument("--kinds", default=",".join(KINDS), help="comma-separated clip kinds")
     args = parser.parse_args()
     rm = RobotModel.build(get_robot("g1"))
-    motions = [c.motion for c in _clips(args.clips)]
+    motions = [c.motion for c in _clips(args.clips, tuple(args.kinds.split(",")))]
     try:
         from bwm.motion.io import read_motion
         from bwm.motion.samples import fetch_samples
