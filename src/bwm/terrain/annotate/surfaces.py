@@ -80,14 +80,7 @@ def surface_box(
         level_snap_deg: A normal within this of vertical is taken as vertical.
     """
     ids, inv = np.unique(place, return_inverse=True)
-    # Each placement is shifted along the mean normal so that its lowest point sits at the
-    # median of them: the normal is then fitted to the lowest envelope of all placements
-    # together, and height jitter between steps cannot pass for a tilt.
-    n0 = mean_normal(normals)
-    height = points @ n0
-    lows = np.array([height[inv == k].min() for k in range(len(ids))])
-    aligned = points - np.outer(lows[inv] - np.median(lows), n0)
-    n = refined_normal(n0, aligned, normals, bool(feet.mean() > 0.5)) if normal is None else normal
+    n = aligned_normal(points, normals, inv, feet) if normal is None else normal
     if n[2] >= np.cos(np.radians(level_snap_deg)):
         n = np.array([0.0, 0.0, 1.0])
     rot = plane_frame(n, points)
@@ -102,6 +95,23 @@ def surface_box(
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, rot.reshape(-1))
     return Box(rot @ mid, quat, half)
+
+
+def aligned_normal(
+    points: np.ndarray, normals: np.ndarray, inv: np.ndarray, feet: np.ndarray
+) -> np.ndarray:
+    """Support normal of points (K, 3) from several placements (`inv`, ids 0..n-1, (K,)).
+
+    Each placement is shifted along the mean normal so that its lowest point sits at the
+    median of them: the normal is then fitted to the lowest envelope of all placements
+    together (`fitting.refined_normal`), and height jitter between steps cannot pass for a
+    tilt.
+    """
+    n0 = mean_normal(normals)
+    height = points @ n0
+    lows = np.array([height[inv == k].min() for k in range(inv.max() + 1)])
+    aligned = points - np.outer(lows[inv] - np.median(lows), n0)
+    return refined_normal(n0, aligned, normals, bool(feet.mean() > 0.5))
 
 
 def snap_deg(cfg: AnnotateCfg, feet: np.ndarray) -> float:
