@@ -5,10 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from tests.conftest import standing_motion
 
 from bwm.synth import make_clip
 from bwm.synth.ik import Targets
-from bwm.synth.noise import MEASURED, NoiseCfg, Sole, perturb_targets, stance_segments
+from bwm.synth.noise import (
+    MEASURED,
+    NoiseCfg,
+    Sole,
+    glitch,
+    perturb_targets,
+    stance_segments,
+)
 from bwm.synth.plan import foot_shape, sole_capsules
 from bwm.synth.stance import boxes_surface, stance_runs, stance_stats, summarize
 from bwm.synth.traj import yaw_quat
@@ -130,3 +138,13 @@ def test_measured_figures_are_those_of_the_real_sample_clips(samples, g1_model):
         assert getattr(got, figure) == pytest.approx(getattr(MEASURED, figure), rel=0.02)
     assert got.slide_p50_m == pytest.approx(MEASURED.slide_p50_m, rel=0.02)
     assert got.slide_p95_m == pytest.approx(MEASURED.slide_p95_m, rel=0.02)
+
+
+def test_glitches_jump_single_frames_and_never_down(g1):
+    motion = standing_motion(g1, num_frames=400)
+    cfg = NoiseCfg(glitch_rate_hz=2.0)
+    out, frames = glitch(motion, np.random.default_rng(1), cfg)
+    moved = np.flatnonzero(np.any(out.root_pos_w != motion.root_pos_w, axis=1))
+    assert moved.tolist() == frames and len(frames) > 3
+    assert np.all(out.root_pos_w[frames, 2] >= motion.root_pos_w[frames, 2])
+    np.testing.assert_array_equal(out.joint_pos, motion.joint_pos)

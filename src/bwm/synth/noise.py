@@ -190,7 +190,7 @@ def perturb_targets(
 
 def glitch(motion: Motion, rng: np.random.Generator, cfg: NoiseCfg) -> tuple[Motion, list[int]]:
     """The motion with a few one-frame root jumps (horizontal and up) and their frames."""
-    n = rng.poisson(cfg.glitch_rate_hz * motion.duration_s)
+    n = min(rng.poisson(cfg.glitch_rate_hz * motion.duration_s), max(motion.num_frames - 2, 0))
     frames = sorted(rng.choice(np.arange(1, motion.num_frames - 1), size=n, replace=False))
     root = motion.root_pos_w.copy()
     for f in frames:
