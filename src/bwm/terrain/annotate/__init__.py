@@ -9,7 +9,9 @@ Stages, each a module of pure functions over arrays:
 4. `candidates`: floor band and down-facing supports dropped, 1 mm voxel deduplication.
 5. `penetration`: the whole-body, whole-trajectory support-column test.
 6. `clustering`: DBSCAN over the 40 degree / 10 cm affinity.
-7. `fitting`: 1 cm oriented boxes, top at the lowest point, recursive splitting.
+7. `fitting`: 1 cm oriented boxes, recursive splitting; then `surfaces`: one box per
+   surface (coplanar touching parts merged), its top the median of its placements' lowest
+   points under the penetration guard, at most `max_boxes` per clip.
 8. `expansion`: penetration-safe lateral growth by bisection.
 
 `pipeline.annotate` runs them; `config.AnnotateCfg` holds every number (paper numbers marked).

@@ -23,7 +23,6 @@ it: in both directions it takes its normal from a plane fit."""
 LINE_MIN_LENGTH_M = 0.06
 """A cluster that long (twice the standard deviation) but not wide is a line on its support;
 shorter ones are blobs (a thigh capsule's sloping underside is 4-5 cm long)."""
-COMPACT_FOOT_NORMAL = True
 LEVEL_PRIOR_DEG = 35.0
 """Largest change `refined_normal` may make to the mean sample normal."""
 
@@ -71,7 +70,7 @@ def shape_normal(
         out = vecs[:, 0]
     elif widths[2] >= LINE_MIN_LENGTH_M / 2 and abs(vecs[2, 2]) < 0.999:
         out = up - vecs[2, 2] * vecs[:, 2]
-    elif feet and COMPACT_FOOT_NORMAL:
+    elif feet:
         out = normals.mean(axis=0)
     else:
         out = up
