@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Literal
 
 from bwm.errors import BwmInputError
 from bwm.filter import R_SAFE
@@ -169,6 +170,8 @@ def serve(
     port: int = 8765,
     viewer_port: int | None = 8080,
     host: str = "127.0.0.1",
+    token: str | None = None,
+    viewer_host: str = "127.0.0.1",
     r_safe: float = R_SAFE,
     robot: str = "g1",
     duration_s: float | None = None,
@@ -177,6 +180,9 @@ def serve(
     cpu: int | None = None,
     rt_priority: int | None = None,
     compile: bool = False,
+    source: Literal["g1", "human"] = "g1",
+    human_height_m: float = 1.75,
+    retarget_in: Literal["process", "thread"] = "process",
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -184,7 +190,12 @@ def serve(
         checkpoint: A checkpoint written by `bwm train --policy bwm`.
         port: WebSocket port the command stream connects to.
         viewer_port: Web viewer port (None: no viewer).
-        host: Address both servers bind (loopback by default; a LAN address to accept a rig).
+        host: Address the command stream binds (loopback by default; a LAN address to accept
+            a rig needs a token).
+        token: Shared secret every client sends first (`{"type": "hello", "token": ...}`);
+            default: $BWM_SERVE_TOKEN. Required when `host` is not loopback.
+        viewer_host: Address the viewer binds. It has no token and its slider changes R_safe:
+            open it beyond loopback only on a network you trust.
         r_safe: Initial safety radius.
         robot: Robot the policy drives.
         duration_s: Stop after this many seconds (default: until Ctrl-C).
@@ -195,21 +206,45 @@ def serve(
             other work on the machine cannot preempt it (default: normal scheduling).
         compile: Compile the step with torch.compile before the loop starts (about 25% less
             time per step on a CPU; the first compile takes 20-45 s).
+        source: "human" also accepts `human_frame` messages (a human skeleton), retargeted to
+            the robot live (docs/retargeting.md); "g1" takes robot frames only.
+        human_height_m: The performer's standing height (with `--source human`).
+        retarget_in: Where human frames are retargeted: a worker process (the IK never holds
+            the loop's interpreter lock) or the stream's receiving thread.
     """
+    from bwm.deploy.guard import BIND_FIX, check_bind, resolve_token
     from bwm.deploy.loop import LiveLoop
     from bwm.deploy.sources import WebSocketSource
 
+    token = resolve_token(token)
+    try:
+        check_bind(host, token)  # before loading anything
+    except ValueError as exc:
+        raise BwmInputError("--host", str(exc), BIND_FIX) from None
     controller, plant = _setup(checkpoint, robot, r_safe, threads, compile)
     try:
-        source = WebSocketSource(plant.robot.num_joints, host=host, port=port)
+        if source == "human":
+            from bwm.deploy.human_source import HumanSource
+
+            stream = HumanSource(
+                plant.robot,
+                human_height_m=human_height_m,
+                in_process=retarget_in == "process",
+                host=host,
+                port=port,
+                token=token,
+            )
+        else:
+            stream = WebSocketSource(plant.robot.num_joints, host=host, port=port, token=token)
     except OSError as exc:
         raise BwmInputError(
             f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
         ) from None
     plant.set_pose(plant.stand_qpos())
-    loop = LiveLoop(controller, source, plant, _loop_cfg(duration_s, lookahead_frames))
+    loop = LiveLoop(controller, stream, plant, _loop_cfg(duration_s, lookahead_frames))
     _pin(cpu, rt_priority)
-    print(f"command stream: {source.url} (idle until frames arrive)")
-    _run(loop, viewer_port, host)
+    greeting = ", clients send the token first" if token else ""
+    print(f"command stream: {stream.url} (idle until frames arrive{greeting})")
+    _run(loop, viewer_port, viewer_host)
     plant.close()
     return 0

@@ -1,9 +1,8 @@
-"""`make_clip`: plan, solve, place in the world, and cache one procedural clip."""
+"""`make_clip`: plan, solve, place in the world, and cache one procedural clip (as .npz)."""
 
 from __future__ import annotations
 
 import os
-import pickle
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cache
@@ -11,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from bwm.atomic import atomic_write_bytes
 from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.robots import get_robot
@@ -213,7 +211,7 @@ def _stance(plan: Plan) -> np.ndarray:
 
 
 def cache_root() -> Path:
-    """Folder of cached clips: $BWM_CACHE/synth (default ~/.cache/bwm/synth)."""
+    """Folder of cached clips (.npz): $BWM_CACHE/synth (default ~/.cache/bwm/synth)."""
     return Path(os.environ.get("BWM_CACHE", Path.home() / ".cache" / "bwm")) / "synth"
 
 
@@ -227,17 +225,16 @@ def make_clip(kind: str, seed: int, *, noisy: bool = False, use_cache: bool = Tr
             default `NoiseCfg`); its terrain is the clean clip's.
         use_cache: Read and write the on-disk cache (IK takes about a second per clip).
     """
+    from bwm.synth.cache import read_clip, write_clip
+
     stem = f"{kind}_noisy{NOISE_VERSION}_{seed}" if noisy else f"{kind}_{seed}"
-    path = cache_root() / f"v{SYNTH_VERSION}" / f"{stem}.pkl"
-    if use_cache and path.is_file():
-        try:
-            with path.open("rb") as f:
-                return pickle.load(f)
-        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
-            pass  # A truncated or stale cache entry is regenerated below.
+    path = cache_root() / f"v{SYNTH_VERSION}" / f"{stem}.npz"
+    cached = read_clip(path) if use_cache and path.is_file() else None
+    if cached is not None:
+        return cached
     clip = generate(kind, seed, NoiseCfg() if noisy else None)
     if use_cache:
-        atomic_write_bytes(path, pickle.dumps(clip))
+        write_clip(path, clip)
     return clip
 
 
