@@ -187,9 +187,19 @@ class Merger:
 def merge_parts(parts: list[Part], m: Merger) -> list[Part]:
     """Merge coplanar, touching parts, closest pairs first, until none merges."""
     parts = list(parts)
+    # Gaps by part identity (a merge makes a new part); the parts are held with their gap
+    # so that no id is reused while the cache lives.
+    gaps: dict[tuple[int, int], tuple[Part, Part, float]] = {}
+
+    def gap(a: Part, b: Part) -> float:
+        key = (id(a), id(b))
+        if key not in gaps:
+            gaps[key] = (a, b, m.gap(a, b))
+        return gaps[key][2]
+
     while True:
         pairs = sorted(
-            (m.gap(a, b), i, j)
+            (gap(a, b), i, j)
             for i, a in enumerate(parts)
             for j, b in enumerate(parts[i + 1 :], i + 1)
             if m.coplanar(a, b)
