@@ -2,7 +2,9 @@
 
 Subcommands may be two words (`bwm motion info`). Each entry names a module and a function
 that is imported only when that subcommand runs, so `bwm --help` stays fast and the deployment
-commands never import the training stack.
+commands never import the training stack. A function marked `parses_own_args = True` is called
+with the raw arguments and its prog name instead (`bwm train`, whose `--preset` chooses the
+defaults tyro then shows and overrides).
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ register_command(
 register_command("motion info", "bwm.cli.motion", "info", "Summarise and validate motion files.")
 register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
 register_command("train", "bwm.cli.train", "train", "Train a policy with sequence-level PPO.")
+register_command(
+    "distill", "bwm.cli.distill", "distill", "Distil teacher policies into a student (DAgger)."
+)
 register_command("export", "bwm.cli.export", "export", "Export the deployed step to ONNX.")
 register_command("eval", "bwm.cli.eval", "eval_cmd", "Score checkpoints on the four splits.")
 register_command(
@@ -78,7 +83,10 @@ def main(argv: list[str] | None = None) -> int:
     module, function, _ = COMMANDS[name]
     fn = getattr(importlib.import_module(module), function)
     try:
-        result = tyro.cli(fn, args=rest, prog=f"bwm {name}")
+        if getattr(fn, "parses_own_args", False):
+            result = fn(rest, f"bwm {name}")
+        else:
+            result = tyro.cli(fn, args=rest, prog=f"bwm {name}")
     except BwmInputError as exc:
         sys.stderr.write(f"bwm {name}: error: {exc}\n")
         return 2
