@@ -52,5 +52,5 @@ def test_a_retargeted_clip_imports_and_annotates_like_any_other(g1, rt_model, tm
     assert main(["motion", "import", str(out / "take.npz"), "--out", str(corpus)]) == 0
     manifest = corpus / "manifest.json"
     assert main(["annotate", str(manifest), "--out", str(tmp_path / "terrain")]) == 0
-    assert "1 done, 0 skipped, 0 failed" in capsys.readouterr().out
+    assert "1 done, 0 skipped, 0 overflow, 0 failed" in capsys.readouterr().out
     assert load_corpus(manifest).clips[0].label == "flat"

@@ -101,6 +101,7 @@ def _render_all(jobs: list[ClipJob], outcomes, robot: str) -> None:
 
 
 def _stills_path(job: ClipJob) -> Path:
+    assert job.plot_path is not None, "only jobs with a plot have 3-D stills"
     return Path(job.plot_path).with_name(Path(job.plot_path).stem + "_3d.png")
 
 

@@ -173,7 +173,7 @@ def play(
     # Start on the first reference frame, as training episodes do (startup order matters).
     plant.start_on(m)
     recorder = QposRecorder()
-    observers = [recorder] if record is not None else []
+    observers: list = [recorder] if record is not None else []
     loop = LiveLoop(controller, source, plant, _loop_cfg(live), observers)
     _pin(live.cpu, live.rt_priority)
     print(f"playing {motion} ({m.num_frames} frames, {m.duration_s:.1f} s) at 50 Hz")

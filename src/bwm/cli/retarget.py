@@ -55,6 +55,7 @@ def retarget(
             failed += 1
             print(f"skipped {r.error}")
             continue
+        assert r.clip is not None  # a result without an error has its clip
         note = f" ({'; '.join(r.findings)})" if r.findings else ""
         print(
             f"{r.path} -> {r.clip.motion}: {r.clip.num_frames} frames, height "

@@ -61,4 +61,4 @@ def train(args: list[str], prog: str = "bwm train") -> int:
     return 0
 
 
-train.parses_own_args = True
+train.parses_own_args = True  # ty: ignore[missing-attribute]

@@ -193,6 +193,7 @@ class HumanSource(WebSocketSource):
             seq, t_s, kp = parse_human_frame(msg, self._skeletons)
             if self._human_seq is not None and seq <= self._human_seq:
                 raise Rejected("out_of_order")
+            assert self.retargeter is not None, "in-thread retargeting has a retargeter"
             step = self.retargeter.step(kp, t_s)
             if step.rejected is not None:
                 raise Rejected(step.rejected)

@@ -357,7 +357,7 @@ class WebSocketSource:
             try:
                 kind, value = parse_message(text, self.num_joints)
                 if kind == "frame":
-                    seq, value = value
+                    seq, value = value  # ty: ignore[not-iterable]
                     if self._last_seq is not None and seq <= self._last_seq:
                         raise Rejected("out_of_order")
                     self._last_seq = seq

@@ -140,7 +140,7 @@ class LiveViewer:
         )
 
     def _pose_human(self) -> None:
-        kp = self.loop.source.latest_human_w
+        kp = getattr(self.loop.source, "latest_human_w", None)  # human sources only
         if kp is not None:
             from bwm.retarget.skeleton import bone_segments
 

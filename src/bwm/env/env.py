@@ -417,10 +417,13 @@ class TrackingEnv:
         noise = (
             rnd.uniform(self.gen, tuple(clean.shape), (-noise_b, noise_b), self.device)
             if train
-            else 0.0
+            else torch.zeros((), device=self.device)
         )
         window = noisy_masked_window(
-            clean, noise, self.events.visible & train, self.robot.num_joints
+            clean,
+            noise,
+            self.events.visible & train,
+            self.robot.num_joints,
         )
         torso_acc = self.sim.sensordata[:, self.scene_info.sensor_slices["torso_acc"]]
         state = proprioception(

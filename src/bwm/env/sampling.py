@@ -123,7 +123,8 @@ class MotionLibrary:
         self.is_terrain = torch.tensor([c.terrain is not None for c in clips], device=device)
         self._precompute()
         self.box_centers, self.box_quats, self.box_half = (
-            torch.as_tensor(np.stack([b[i] for b in boxes]), **f32) for i in range(3)
+            torch.as_tensor(np.stack([b[i] for b in boxes]), dtype=torch.float32, device=device)
+            for i in range(3)
         )
 
     def _precompute(self) -> None:
@@ -180,17 +181,17 @@ def clip_weights(labels: Sequence[str], cfg: SamplingCfg) -> np.ndarray:
     Inside the terrain share, categories are weighted by `cfg.category_weights` and clips
     uniformly within a category. With only flat or only terrain clips, that kind gets it all.
     """
-    labels = np.asarray(labels)
-    flat = labels == FLAT
+    lab: np.ndarray = np.asarray(labels)
+    flat: np.ndarray = lab == FLAT
     cat_w = dict(cfg.category_weights)
-    terrain_cats = [c for c in dict.fromkeys(labels[~flat]) if cat_w.get(c, 0.0) > 0]
-    w = np.zeros(len(labels))
+    terrain_cats = [c for c in dict.fromkeys(lab[~flat]) if cat_w.get(c, 0.0) > 0]
+    w = np.zeros(len(lab))
     if flat.any():
         w[flat] = 1.0 / flat.sum()
     if terrain_cats:
         total = sum(cat_w[c] for c in terrain_cats)
         for c in terrain_cats:
-            sel = labels == c
+            sel = lab == c
             w[sel] = cat_w[c] / total / sel.sum()
     ratio = cfg.terrain_ratio if flat.any() and terrain_cats else float(not flat.any())
     w[flat] *= 1.0 - ratio

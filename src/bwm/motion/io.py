@@ -304,7 +304,7 @@ def write_npz(path: str | Path, motion: Motion, rm: RobotModel) -> None:
     # The root is stored exactly (FK of a free joint may round its quaternion differently).
     arrays["body_pos_w"][:, 0] = motion.root_pos_w
     arrays["body_quat_w"][:, 0] = motion.root_quat_w
-    atomic_write(Path(path), lambda p: np.savez(p, **arrays))
+    atomic_write(Path(path), lambda p: np.savez(p, **arrays))  # ty: ignore[invalid-argument-type]
 
 
 def write_csv(path: str | Path, motion: Motion) -> None:

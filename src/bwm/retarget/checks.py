@@ -67,6 +67,7 @@ class FrameChecker:
             step = np.linalg.norm(req - self._last, axis=-1).max()
             if step > self.checks.max_speed_m_s * dt:
                 return "teleport"
+            assert self._limbs is not None  # set with the first accepted frame, like _last
             ratio = limbs / np.maximum(self._limbs, 1e-6)
             if np.abs(ratio - 1.0).max() > self.checks.bone_tolerance:
                 self._bone_rejections += 1

@@ -163,7 +163,9 @@ class Retargeter:
         self._pos_idx = np.array([_K[k] for k in self._pos_names])
         self._ankle_rows = np.array([self._pos_names.index(f"{s}_ankle") for s in SIDES])
         self._toe_rows = np.array([self._pos_names.index(f"{s}_toe") for s in SIDES])
-        self.points = PointsTask(m, [m.site(_site(k)).id for k in self._pos_names], self._pos_cost)
+        self.points = PointsTask(
+            m, np.array([m.site(_site(k)).id for k in self._pos_names]), self._pos_cost
+        )
         rot_cost = {
             "pelvis": w.pelvis_orientation,
             "torso": w.torso_orientation,
@@ -177,7 +179,7 @@ class Retargeter:
         self._hand_rows = np.array([self._rot_names.index(f"{s}_hand") for s in SIDES])
         self._foot_rows = np.array([self._rot_names.index(f"{s}_foot") for s in SIDES])
         self.orientations = OrientationsTask(
-            m, [m.body(ORIENTED_LINKS[k]).id for k in self._rot_names], self._rot_cost
+            m, np.array([m.body(ORIENTED_LINKS[k]).id for k in self._rot_names]), self._rot_cost
         )
         self.posture = mink.PostureTask(m, cost=w.posture)
         self.damping = mink.DampingTask(m, cost=w.damping)
@@ -301,7 +303,9 @@ class Retargeter:
                 anchor[2] = self._flat_ankle_height_m
                 self._anchor[i] = (anchor, flatten(rots[self._foot_rows[i]]))
             if self.feet.locked[i]:
-                anchor, heading = self._anchor[i]
+                locked = self._anchor[i]
+                assert locked is not None  # a foot locks only after its stance started
+                anchor, heading = locked
                 points[self._ankle_rows[i]] = anchor
                 points[self._toe_rows[i]] = anchor + heading @ self._flat_toe_offset[SIDES[i]]
                 rots[self._foot_rows[i]] = heading

@@ -7,6 +7,7 @@ the drop from the ankle frame to the sole and the sole's extent, so feet land ex
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -129,7 +130,7 @@ def two_feet(x: float, z: float) -> tuple[Foothold, Foothold]:
 
 
 def sequence(
-    holds: list[float | tuple[float, float]],
+    holds: Sequence[float | tuple[float, float]],
     shape: FootShape,
     first: int,
     t0: float,

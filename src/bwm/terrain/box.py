@@ -83,10 +83,11 @@ class Terrain:
         """Centres (K, 3), quaternions (K, 4) and half extents (K, 3) of all boxes."""
         if not self.boxes:
             return np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 3))
-        return tuple(
+        c, q, h = (
             np.stack([getattr(b, f) for b in self.boxes])
             for f in ("center", "quat", "half_extents")
-        )  # type: ignore[return-value]
+        )
+        return c, q, h
 
     def to_json(self) -> dict:
         """JSON-ready dict in the documented layout."""

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Protocol
+from typing import Any, Protocol
 
 import torch
 from torch import Tensor
@@ -56,7 +56,7 @@ def tracking_reward(info: dict) -> Tensor:
     return sum(terms[name] for name in info["errors"] if name in terms)
 
 
-def _states(env) -> tuple[TrackState | None, TrackState | None]:
+def _states(env) -> tuple[Any, Any]:  # None, None for envs without kinematic states
     if not hasattr(env, "robot_state"):
         return None, None
     return env.robot_state(), env.reference_state()
@@ -76,6 +76,7 @@ def label(env, teachers: list[Teacher], choice: Tensor | None, obs) -> Tensor:
         actions.append(teacher.act(o, robot, ref).to(o.state.device, torch.float32))
     if len(actions) == 1:
         return actions[0]
+    assert choice is not None, "several teachers need the per-clip choice"
     k = choice.to(o.state.device)[env.clip]
     return torch.stack(actions)[k, torch.arange(len(k), device=k.device)]
 
@@ -209,14 +210,14 @@ class DistillRunner(Runner):
         for _ in range(self.dcfg.num_epochs):
             perm = torch.randperm(n, generator=self.generator, device=self.device)
             for ids in perm.chunk(self.dcfg.num_minibatches):
-                for k, v in self._minibatch(seg, ids).items():
+                for k, v in self._imitation_minibatch(seg, ids).items():
                     sums[k] = sums.get(k, 0.0) + v.detach()
                 count += 1
         stats = {k: float(v) / count for k, v in sums.items()}
         self.samples += seg.data["state"].shape[0] * seg.data["state"].shape[1]
         return stats | self._collect_stats(seg, time.perf_counter() - t0)
 
-    def _minibatch(self, seg: Segment, ids: Tensor) -> dict[str, Tensor]:
+    def _imitation_minibatch(self, seg: Segment, ids: Tensor) -> dict[str, Tensor]:
         data, prefix = seg.select(ids)
         ev = self.policy.evaluate(data, prefix)
         mse, nll = imitation_losses(ev.mean, ev.log_std, data["teacher_action"])
@@ -275,8 +276,8 @@ class DistillRunner(Runner):
         super()._load_local(local)
         if exact:
             for teacher, state in zip(self.teachers, saved, strict=True):
-                teacher.load_state_dict(state)
+                teacher.load_state_dict(state)  # ty: ignore[missing-attribute]
 
 
-def _teacher_state(teacher: Teacher):
+def _teacher_state(teacher: Any):
     return teacher.state_dict() if hasattr(teacher, "state_dict") else None

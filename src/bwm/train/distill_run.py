@@ -120,7 +120,8 @@ def run_distillation(dcfg: DistillCfg, env=None, teachers=None) -> tuple[Distill
     finally:
         if bar is not None:
             bar.close()
-        runner.writer.close()
+        if runner.writer is not None:
+            runner.writer.close()
     return runner, dcfg.out_dir / "latest.pt"
 
 

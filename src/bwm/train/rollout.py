@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -18,14 +19,14 @@ class Segment:
     data: dict[str, Tensor]
     """Observations, actions, log-probs, rewards, dones, next states and windows; `value` once
     `value_segment` has run."""
-    prefix: object
+    prefix: Any
     """The policy's detached recurrent state before the segment (a KV cache, or None)."""
     last_critic_obs: Tensor
     """The critic's observation after the segment, (N, D)."""
     infos: list[dict] = field(default_factory=list)
     """The environment's per-step info mappings (for logging)."""
 
-    def select(self, env_ids: Tensor) -> tuple[dict[str, Tensor], object]:
+    def select(self, env_ids: Tensor) -> tuple[dict[str, Tensor], Any]:
         """The minibatch of environments `env_ids`: (B, T, ...) arrays and their prefix."""
         data = {k: v[env_ids] for k, v in self.data.items()}
         prefix = None if self.prefix is None else self.prefix.select(env_ids)

@@ -47,7 +47,7 @@ def rollout_stats(
     ]
     per_step = {"return": d["reward"]}
     if tracked:
-        out["reward/tracking"] = sum(out[f"reward/{n}"] for n in tracked)
+        out["reward/tracking"] = torch.stack([out[f"reward/{n}"] for n in tracked]).sum()
         per_step["tracking_return"] = torch.stack(
             [sum(t[n] for n in tracked) for t in terms], dim=1
         )

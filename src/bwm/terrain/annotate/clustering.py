@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.sparse import coo_matrix
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 from sklearn.cluster import DBSCAN
 
 
@@ -23,7 +23,7 @@ def affinity(
 ):
     """Sparse (P, P) graded distances of the point pairs that connect (< 1)."""
     n = len(points)
-    pairs = cKDTree(points).query_pairs(radius_m, output_type="ndarray")
+    pairs = KDTree(points).query_pairs(radius_m, output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
     cos = np.clip(np.einsum("ki,ki->k", normals[i], normals[j]), -1.0, 1.0)
     angle = np.degrees(np.arccos(cos)) / angle_deg

@@ -11,7 +11,7 @@ middle to the primitive's axis) does not already clear.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from bwm.terrain.annotate.geometry import (
     BOUND_EPS_M,
@@ -57,14 +57,14 @@ def penetration_keep(
     half_column = 0.5 * np.linalg.norm(c1 - c0, axis=-1)
     g = len(radius)
     reach = 0.5 * np.linalg.norm(b[0] - a[0], axis=-1) + radius + 0.5 * (offset_m - start_m)
-    columns = cKDTree(mid)
+    columns = KDTree(mid)
     for t0 in range(0, a.shape[0], FRAME_CHUNK):
         aa, bb = a[t0 : t0 + FRAME_CHUNK].reshape(-1, 3), b[t0 : t0 + FRAME_CHUNK].reshape(-1, 3)
         reach_tg = np.tile(reach, len(aa) // g)
         # All (point, primitive-frame) pairs within the largest reach in one C call, then
         # the exact reach per primitive and the exact segment distance.
         pairs = columns.sparse_distance_matrix(
-            cKDTree(0.5 * (aa + bb)), reach.max() + 1e-6, output_type="ndarray"
+            KDTree(0.5 * (aa + bb)), reach.max() + 1e-6, output_type="ndarray"
         )
         close = pairs["v"] <= reach_tg[pairs["j"]] + 1e-6
         idx, tg = pairs["i"][close].astype(int), pairs["j"][close].astype(int)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import KDTree
 
 from bwm.terrain import Box
 from bwm.terrain.annotate.config import AnnotateCfg
@@ -168,7 +168,7 @@ class Merger:
 
     def gap(self, a: Part, b: Part) -> float:
         """Smallest distance between the two parts' points."""
-        d, _ = cKDTree(self.points[a.idx]).query(self.points[b.idx], k=1)
+        d, _ = KDTree(self.points[a.idx]).query(self.points[b.idx], k=1)
         return float(d.min())
 
     def merged(self, a: Part, b: Part) -> Part | None:
