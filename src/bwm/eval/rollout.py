@@ -267,7 +267,7 @@ def evaluate(
 
 
 def _on_ray(args: list[tuple], workers: int) -> list[dict]:
+    remote = ray_remote(_evaluate_chunk, workers)  # says how to install Ray when it is absent
     import ray
 
-    remote = ray_remote(_evaluate_chunk, workers)
     return [row for rows in ray.get([remote.remote(a) for a in args]) for row in rows]

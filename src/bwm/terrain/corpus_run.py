@@ -165,9 +165,9 @@ def longest_first(jobs: list[ClipJob]) -> list[ClipJob]:
 
 
 def _ray(jobs, cfg, robot, workers) -> Iterator[ClipOutcome]:
+    remote = ray_remote(annotate_clip, workers)  # says how to install Ray when it is absent
     import ray
 
-    remote = ray_remote(annotate_clip, workers)
     pending = [remote.remote(j, cfg, robot) for j in longest_first(jobs)]
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
