@@ -11,6 +11,7 @@ from bwm.checkpoint import load_checkpoint
 from bwm.train.distill import DistillRunner, Teacher, score_teachers
 from bwm.train.distill_config import DistillCfg
 from bwm.train.factory import build_policy
+from bwm.train.run import learn_to_end
 
 
 def load_teachers(names: tuple[str, ...], num_envs: int) -> list[Teacher]:
@@ -114,14 +115,7 @@ def run_distillation(dcfg: DistillCfg, env=None, teachers=None) -> tuple[Distill
     """Distil to `dcfg.iterations`; return the runner and the final checkpoint's path."""
     torch.set_num_threads(dcfg.num_threads)
     runner = build_distill_runner(dcfg, env, teachers)
-    update, bar = _progress(dcfg)
-    try:
-        runner.learn(update)
-    finally:
-        if bar is not None:
-            bar.close()
-        if runner.writer is not None:
-            runner.writer.close()
+    learn_to_end(runner, *_progress(dcfg))
     return runner, dcfg.out_dir / "latest.pt"
 
 

@@ -145,7 +145,12 @@ def run_training(cfg: TrainCfg, env=None) -> tuple[Runner, Path]:
     torch.set_num_threads(cfg.num_threads)
     dist.init_from_env(cfg.device)
     runner = build_runner(cfg, env)
-    update, bar = _progress(cfg)
+    learn_to_end(runner, *_progress(cfg))
+    return runner, cfg.out_dir / "latest.pt"
+
+
+def learn_to_end(runner, update, bar) -> None:
+    """`runner.learn(update)`, then close the progress bar and the log writer whatever happens."""
     try:
         runner.learn(update)
     finally:
@@ -153,4 +158,3 @@ def run_training(cfg: TrainCfg, env=None) -> tuple[Runner, Path]:
             bar.close()
         if runner.writer is not None:
             runner.writer.close()
-    return runner, cfg.out_dir / "latest.pt"
