@@ -21,6 +21,7 @@ from __future__ import annotations
 import enum
 import gc
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -326,9 +327,14 @@ class LiveLoop:
         gc.freeze()
         gc_was_enabled = gc.isenabled()
         gc.disable()
+        # A stream thread busy with a flood holds the interpreter lock for up to the switch
+        # interval (5 ms by default) before the loop thread gets it back; 1 ms bounds that wait.
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch_interval, 0.001))
         try:
             return self._run(period, cfg)
         finally:
+            sys.setswitchinterval(switch_interval)
             if gc_was_enabled:
                 gc.enable()
             gc.unfreeze()
