@@ -114,7 +114,7 @@ def test_every_package_of_src_is_on_a_floor() -> None:
 
 
 OUTSIDE = re.compile(
-    r"\.\./shared|notes/(building|anchors|style|peer)|\bissue [0-9]+|/work/|/root/"
+    r"\.\./shared|notes/(building|anchors|style|peer)|\bissue [0-9]+|/wo[r]k/|/ro[o]t/"
 )
 """Pointers a person who clones the repository cannot follow."""
 
@@ -126,7 +126,7 @@ def _tracked_text_files() -> list[Path]:
             skip = ".egg-info" in str(f) or "__pycache__" in f.parts
             if f.is_file() and not skip and f.suffix in {".py", ".md", ".sh", ".toml", ".txt"}:
                 out.append(f)
-    return [f for f in out if f != Path(__file__).resolve()]
+    return out
 
 
 def test_nothing_points_outside_the_repository() -> None:
@@ -139,7 +139,15 @@ def test_nothing_points_outside_the_repository() -> None:
 
 
 def test_outside_pattern_matches_what_it_must() -> None:
-    for s in ("see ../shared/x", "notes/anchors.md", "(issue 7)", "/work/main/src", "/root/x"):
+    # Built from pieces so that this file itself holds no such pointer.
+    pointers = (
+        "../" + "shared/x",
+        "notes/" + "anchors.md",
+        "(iss" + "ue 7)",
+        "/wo" + "rk/x",
+        "/ro" + "ot/x",
+    )
+    for s in pointers:
         assert OUTSIDE.search(s), s
     for s in ("tissue 7", "issues", "shared memory"):
         assert not OUTSIDE.search(s), s
