@@ -64,3 +64,22 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture
+def connect_when_listening():
+    """`connect(port, timeout_s)`: a WebSocket client once a server started elsewhere listens."""
+    import time
+
+    from websockets.sync.client import connect
+
+    def wait(port: int, timeout_s: float):
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                return connect(f"ws://127.0.0.1:{port}")
+            except OSError:
+                assert time.monotonic() < deadline, "serve did not listen"
+                time.sleep(0.05)
+
+    return wait

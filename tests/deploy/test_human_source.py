@@ -125,15 +125,13 @@ def test_latency_probe_measures_polled_frames(source, capture):
 
 
 def test_serve_source_human_drives_the_policy(
-    checkpoint_path, capture, capsys, monkeypatch, one_thread
+    checkpoint_path, capture, capsys, monkeypatch, one_thread, connect_when_listening
 ):
     import io
     import socket
     import sys
     import threading
     import time
-
-    from websockets.sync.client import connect
 
     from bwm.cli.play import LiveOptions, serve
 
@@ -152,14 +150,7 @@ def test_serve_source_human_drives_the_policy(
     }
     thread = threading.Thread(target=lambda: result.update(rc=serve(checkpoint_path, **args)))
     thread.start()
-    deadline = time.monotonic() + 20
-    while True:
-        try:
-            ws = connect(f"ws://127.0.0.1:{port}")
-            break
-        except OSError:
-            assert time.monotonic() < deadline, "serve did not listen"
-            time.sleep(0.05)
+    ws = connect_when_listening(port, 20)
     with ws:
         for seq in range(40):
             ws.send(_msg(seq, kp[min(seq, len(kp) - 1)]))

@@ -59,14 +59,14 @@ def test_play_records_a_video(
     assert picture.shape == middle.shape and abs(picture - middle).mean() < 8.0
 
 
-def test_serve_runs_a_stream_and_reports(checkpoint_path, capsys, monkeypatch, one_thread):
+def test_serve_runs_a_stream_and_reports(
+    checkpoint_path, capsys, monkeypatch, one_thread, connect_when_listening
+):
     import io
     import json
     import socket
     import threading
     import time
-
-    from websockets.sync.client import connect
 
     from bwm.cli.play import serve
     from bwm.robots import get_robot
@@ -86,14 +86,7 @@ def test_serve_runs_a_stream_and_reports(checkpoint_path, capsys, monkeypatch, o
         "root_quat": [1.0, 0.0, 0.0, 0.0],
         "joint_pos": g1.default_joint_pos_rad.tolist(),
     }
-    deadline = time.monotonic() + 10
-    while True:
-        try:
-            ws = connect(f"ws://127.0.0.1:{port}")
-            break
-        except OSError:
-            assert time.monotonic() < deadline, "serve did not listen"
-            time.sleep(0.05)
+    ws = connect_when_listening(port, 10)
     with ws:
         for seq in range(40):
             ws.send(json.dumps({**frame, "seq": seq}))
