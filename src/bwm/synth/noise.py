@@ -98,7 +98,11 @@ def stance_segments(pos: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b) + 1) for a, b in edges]
 
 
-def _draw_placement(rng: np.random.Generator, cfg: NoiseCfg, offset: float) -> dict:
+def draw_placement(rng: np.random.Generator, cfg: NoiseCfg, offset: float) -> dict:
+    """One placement's noise: `dz`, (roll, pitch) `tilt`, heading `shift` and `slide` (2,).
+
+    Metres and radians; `dz` includes the clip's `offset`.
+    """
     dz = np.clip(rng.normal(0.0, cfg.height_sd_m), -cfg.height_max_m, cfg.height_max_m)
     pitch, roll = rng.normal(0.0, cfg.tilt_sd_deg, 2)
     if rng.random() < cfg.edge_prob:
@@ -127,7 +131,7 @@ def _foot_noise(pos, quat, sole: Sole, rng, cfg: NoiseCfg, offset: float):
     keys = np.zeros((len(segs), 5))
     slides = np.zeros((len(segs), 2))
     for i, (a, _) in enumerate(segs):
-        p = _draw_placement(rng, cfg, offset)
+        p = draw_placement(rng, cfg, offset)
         heading = base[a].as_matrix()[:2, 0]
         keys[i] = [*(p["shift"] * heading), p["dz"], *p["tilt"]]
         slides[i] = p["slide"]
@@ -153,7 +157,7 @@ def _foot_noise(pos, quat, sole: Sole, rng, cfg: NoiseCfg, offset: float):
     return new_pos, q
 
 
-def _resample(x: np.ndarray, fps: float, rng, cfg: NoiseCfg, jitter: bool) -> np.ndarray:
+def capture_resample(x: np.ndarray, fps: float, rng, cfg: NoiseCfg, jitter: bool) -> np.ndarray:
     """Sample (T, ...) tracks at the capture rate (with jitter) and back at a random phase."""
     t = np.arange(len(x)) / fps
     tc = np.arange(0.0, t[-1] + 1e-9, 1.0 / cfg.capture_hz)
@@ -180,10 +184,10 @@ def perturb_targets(
         _foot_noise(targets.foot_pos[k], targets.foot_quat[k], sole, rng, cfg, offset)
         for k in range(2)
     ]
-    foot_pos = np.stack([_resample(p, fps, rng, cfg, True) for p, _ in feet])
-    foot_quat = np.stack([_resample(q, fps, rng, cfg, False) for _, q in feet])
+    foot_pos = np.stack([capture_resample(p, fps, rng, cfg, True) for p, _ in feet])
+    foot_quat = np.stack([capture_resample(q, fps, rng, cfg, False) for _, q in feet])
     foot_quat /= np.linalg.norm(foot_quat, axis=-1, keepdims=True)
-    pelvis = _resample(targets.pelvis_pos, fps, rng, cfg, True)
+    pelvis = capture_resample(targets.pelvis_pos, fps, rng, cfg, True)
     noisy = replace(targets, foot_pos=foot_pos, foot_quat=foot_quat, pelvis_pos=pelvis)
     return noisy, {"clip_offset_m": offset}
 
