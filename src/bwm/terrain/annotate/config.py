@@ -39,6 +39,26 @@ class AnnotateCfg:
     the links below, so a foot resting on its toe does not make its raised sole a support."""
     vertical_band_exempt: tuple[str, ...] = ("torso_link",)
     """Links exempt from the band (the back of the torso meets backrests from the side)."""
+    limb_links: tuple[str, ...] = (
+        "left_wrist_yaw_link",
+        "right_wrist_yaw_link",
+        "left_elbow_link",
+        "right_elbow_link",
+        "left_knee_link",
+        "right_knee_link",
+    )
+    """Hands, elbows and knees: links that touch with the round end of a capsule and swing
+    slowly in the air (a hanging hand moves with a walking body at a few cm/s) ..."""
+    limb_vertical_band_m: float = 0.005
+    """... so only their samples within this of the link's lowest point can touch (the side of
+    a round end faces away from the support: its normal is not the support's) ..."""
+    limb_drift_m: float = 0.015
+    """... their contacts end after this much drift (a resting hand or knee moves less; one
+    swinging in the air with the body drifts more in `min_contact_frames`) ..."""
+    limb_approach_mps: float = 0.1
+    """... and start only after the sample moved into the support faster than this within the
+    deceleration window: a hand comes down onto a top, one hanging beside a body that stops
+    only decelerates with it."""
     seat_links: tuple[str, ...] = (
         "pelvis",
         "left_hip_roll_link",
@@ -115,6 +135,9 @@ class AnnotateCfg:
             "tangential_speed_mps",
             "decel_mps2",
             "drift_m",
+            "limb_vertical_band_m",
+            "limb_drift_m",
+            "limb_approach_mps",
             "voxel_m",
             "penetration_offset_m",
             "cluster_angle_deg",

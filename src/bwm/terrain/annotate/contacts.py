@@ -55,8 +55,21 @@ def _window_count(flags: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
+def approached(
+    pos: np.ndarray, normal: np.ndarray, fps: float, speed_mps: float, window: int
+) -> np.ndarray:
+    """Whether each sample came in along its outward normal faster than `speed_mps`.
+
+    Over the `window` frames before each frame, shape (T, N), from positions and normals
+    (T, N, 3). A hand placed on a top comes down onto it; one hanging still in the air beside a body
+    that stops only decelerates with it.
+    """
+    vel = np.gradient(pos, 1.0 / fps, axis=0)
+    return _window_count(dot3(vel, normal) > speed_mps, window) > 0
+
+
 def run_state_machine(
-    pos: np.ndarray, can_start: np.ndarray, sliding: np.ndarray, drift_m: float
+    pos: np.ndarray, can_start: np.ndarray, sliding: np.ndarray, drift_m: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Contact intervals of every sample: (sample, start, end) arrays, ordered by end.
 
@@ -64,16 +77,18 @@ def run_state_machine(
         pos: Positions, shape (T, N, 3).
         can_start: Frames where a contact may start, shape (T, N).
         sliding: Frames where a running contact slides, shape (T, N).
-        drift_m: Distance from the start position that ends a contact.
+        drift_m: Distance from the start position that ends a contact, one for all samples
+            or one per sample (N,).
     """
     # A sample that can never start a contact has none; the frame loop skips it.
     cols = np.flatnonzero(can_start.any(axis=0))
-    sample, start, end = _state_machine(pos[:, cols], can_start[:, cols], sliding[:, cols], drift_m)
+    drift = np.broadcast_to(np.asarray(drift_m, float), can_start.shape[1:])[cols]
+    sample, start, end = _state_machine(pos[:, cols], can_start[:, cols], sliding[:, cols], drift)
     return cols[sample], start, end
 
 
 def _state_machine(
-    pos: np.ndarray, can_start: np.ndarray, sliding: np.ndarray, drift_m: float
+    pos: np.ndarray, can_start: np.ndarray, sliding: np.ndarray, drift_m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t_len, n = can_start.shape
     active, start = np.zeros(n, bool), np.zeros(n, int)
@@ -133,6 +148,8 @@ def contacts_from_signals(
     signals: tuple[np.ndarray, np.ndarray, np.ndarray],
     cfg: AnnotateCfg,
     exposed: np.ndarray | None = None,
+    drift_m: np.ndarray | None = None,
+    may_start: np.ndarray | None = None,
 ) -> Contacts:
     """Contact events from the speeds `contact_signals` gives (`replay` computes them fused).
 
@@ -143,6 +160,9 @@ def contacts_from_signals(
         cfg: Thresholds.
         exposed: Optional (T, N) mask of samples that can touch (within the hull band and
             reachable, see `detect_contacts`); others neither start nor keep a contact.
+        drift_m: Optional (N,) drift that ends each sample's contacts (default
+            `cfg.drift_m` for all).
+        may_start: Optional (T, N) mask of further conditions a start needs (`approached`).
     """
     speed_n, speed_t, decel = signals
     slow = (speed_n < cfg.normal_speed_mps) & (speed_t < cfg.tangential_speed_mps)
@@ -152,7 +172,10 @@ def contacts_from_signals(
     if exposed is not None:
         can_start &= exposed
         leaving |= ~exposed
-    sample, start, end = run_state_machine(pos, can_start, leaving, cfg.drift_m)
+    if may_start is not None:
+        can_start &= may_start
+    drift = cfg.drift_m if drift_m is None else drift_m
+    sample, start, end = run_state_machine(pos, can_start, leaving, drift)
     long = end - start >= cfg.min_contact_frames
     sample, start, end = sample[long], start[long], end[long]
     point, outward = deepest_points(pos, normal, sample, start, end)

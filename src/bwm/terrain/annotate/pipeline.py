@@ -13,7 +13,7 @@ from bwm.terrain import Terrain
 from bwm.terrain.annotate.candidates import candidate_mask, voxel_dedup
 from bwm.terrain.annotate.clustering import cluster_points
 from bwm.terrain.annotate.config import AnnotateCfg
-from bwm.terrain.annotate.contacts import contacts_from_signals
+from bwm.terrain.annotate.contacts import approached, contacts_from_signals
 from bwm.terrain.annotate.expansion import expand_box
 from bwm.terrain.annotate.fitting import fit_cluster
 from bwm.terrain.annotate.geometry import geom_segments
@@ -77,10 +77,25 @@ def _candidates(rm, motion, cfg, links, clock):
         cfg.hull_band_m,
     )
     clock.lap("replay")
-    exempt = np.isin(np.array(links)[samples.link], cfg.vertical_band_exempt)
-    reachable = exempt | (tracks.height < cfg.vertical_band_m)
+    names = np.array(links)[samples.link]
+    exempt = np.isin(names, cfg.vertical_band_exempt)
+    limb = np.isin(names, cfg.limb_links)
+    band = np.where(limb, cfg.limb_vertical_band_m, cfg.vertical_band_m)
+    reachable = exempt | (tracks.height < band)
     signals = (tracks.speed_n, tracks.speed_t, tracks.decel)
-    con = contacts_from_signals(tracks.pos, tracks.normal, signals, cfg, tracks.exposed & reachable)
+    drift = np.where(limb, cfg.limb_drift_m, cfg.drift_m)
+    exposed = tracks.exposed & reachable
+    may_start = np.ones(exposed.shape, bool)
+    cols = np.flatnonzero(limb)
+    if len(cols):
+        may_start[:, cols] = approached(
+            tracks.pos[:, cols],
+            tracks.normal[:, cols],
+            motion.fps,
+            cfg.limb_approach_mps,
+            cfg.decel_window_frames,
+        )
+    con = contacts_from_signals(tracks.pos, tracks.normal, signals, cfg, exposed, drift, may_start)
     clock.lap("contacts")
     link = samples.link[con.sample]
     is_foot = np.isin(np.array(links)[link], rm.robot.foot_bodies)
