@@ -30,6 +30,7 @@ def test_labels_and_supports_match_the_kind(clip):
         "stairs": "stairs",
         "flat": "flat",
         "platform": "platform",
+        "tallbox": "platform",
     }
     assert clip.label == expected[clip.kind]
     assert (len(clip.terrain.boxes) == 0) == (clip.kind == "flat")

@@ -14,7 +14,8 @@ from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
-from bwm.synth import kinds
+from bwm.synth import climb, kinds
+from bwm.synth.climb_ik import ClimbIkCfg, solve_climb
 from bwm.synth.ik import solve
 from bwm.synth.noise import NoiseCfg, Sole, glitch, perturb_targets
 from bwm.synth.plan import FPS, FootShape, Plan, foot_shape, sole_capsules
@@ -26,6 +27,8 @@ SYNTH_VERSION = 9
 """Bump when a change alters generated clips, so cached ones are regenerated."""
 NOISE_VERSION = 2
 """Bump when a change alters only the noisy clips."""
+CLIMB_VERSION = 5
+"""Bump when a change alters only the tall-box clips (their cache names carry it)."""
 SEAT_RANGE_M = (0.40, 0.50)
 SEAT_HALF_WIDTH_M = 0.16
 SEAT_DEPTH_M = 0.40
@@ -130,9 +133,16 @@ BUILDERS: dict[str, Callable[[np.random.Generator, FootShape], Plan]] = {
     "flat": kinds.flat,
     "platform": kinds.platform,
 }
-KINDS = ("step", "seat", "stairs", "flat", "platform")
-"""Clip kinds: box step-up and down, seat, staircase, flat ground, walk onto a platform (new
-kinds go last: a kind's index seeds its clips)."""
+KINDS = ("step", "seat", "stairs", "flat", "platform", "tallbox")
+"""Clip kinds: box step-up and down, seat, staircase, flat ground, walk onto a platform, climb
+a tall box on hands and knees (new kinds go last: a kind's index seeds its clips)."""
+CLIMB_LINKS = (
+    "left_wrist_yaw_link",
+    "right_wrist_yaw_link",
+    "left_knee_link",
+    "right_knee_link",
+)
+"""What a climb touches its box with besides the feet: hands and knees (shins)."""
 
 
 @cache
@@ -185,20 +195,56 @@ def generate(kind: str, seed: int, noise: NoiseCfg | None = None) -> SynthClip:
     shape = foot_shape(rm)
     name = f"synth_{kind}{'_noisy' if noise else ''}_{seed:04d}"
     drawn = {}
-    if kind == "seat":
-        motion, plan = _seat(rng, shape, rm, name, noise and (noise_rng, noise))
+    if kind == "tallbox":
+        motion, boxes, meta, drawn = _climb(rng, shape, rm, name, noise and (noise_rng, noise))
+        label, stance = "platform", drawn.pop("stance")
     else:
-        plan = BUILDERS[kind](rng, shape)
-        if noise is None:
-            motion = solve(rm, plan.targets, FPS, name)
+        if kind == "seat":
+            motion, plan = _seat(rng, shape, rm, name, noise and (noise_rng, noise))
         else:
-            motion, drawn = _noisy_solve(rm, plan.targets, name, noise_rng, noise)
+            plan = BUILDERS[kind](rng, shape)
+            if noise is None:
+                motion = solve(rm, plan.targets, FPS, name)
+            else:
+                motion, drawn = _noisy_solve(rm, plan.targets, name, noise_rng, noise)
+        boxes, meta, label, stance = plan.boxes, plan.meta, plan.label, _stance(plan)
     yaw, offset = rng.uniform(-np.pi, np.pi), np.append(rng.uniform(-1.0, 1.0, 2), 0.0)
-    motion, boxes = _place(motion, plan.boxes, yaw, offset)
+    motion, boxes = _place(motion, boxes, yaw, offset)
     terrain = Terrain(boxes, (), f"bwm.synth:{kind}:{seed}", {"version": SYNTH_VERSION})
-    meta = {**plan.meta, **drawn, "yaw_rad": yaw, "offset_m": offset.tolist(), "noisy": bool(noise)}
-    links = get_robot("g1").contact_links_default + SEAT_LINKS[1:] if kind == "seat" else ()
-    return SynthClip(kind, seed, motion, terrain, plan.label, meta, links, _stance(plan))
+    meta = {**meta, **drawn, "yaw_rad": yaw, "offset_m": offset.tolist(), "noisy": bool(noise)}
+    extra = {"seat": SEAT_LINKS[1:], "tallbox": CLIMB_LINKS}.get(kind)
+    links = get_robot("g1").contact_links_default + extra if extra else ()
+    return SynthClip(kind, seed, motion, terrain, label, meta, links, stance)
+
+
+NOISY_SINK_M = 0.0
+"""How far the hands, knees and feet of a noisy climb may sink into the box or floor: about
+twice the spread of the drawn placement heights (a sinking swing would also cut the box)."""
+
+
+def _climb(rng: np.random.Generator, shape: FootShape, rm: RobotModel, name: str, noise=None):
+    """Solve a tall-box climb, clean or noisy (placements off the top, recaptured, glitched)."""
+    plan = climb.tall_box(rng, shape, rm)
+    drawn, clean = {}, plan
+    if noise is not None:
+        noise_rng, cfg = noise
+        plan, drawn = climb.perturb_plan(plan, Sole(*sole_capsules(rm)), noise_rng, cfg)
+    ik = ClimbIkCfg(contact_min_gap_m=-NOISY_SINK_M if noise is not None else 0.0)
+    motion = solve_climb(
+        rm,
+        plan.boxes,
+        plan.effectors,
+        (plan.pelvis_pos, plan.pelvis_quat),
+        plan.torso_quat,
+        FPS,
+        name,
+        ik,
+    )
+    if noise is not None:
+        motion, frames = glitch(climb.recapture(motion, noise_rng, cfg), noise_rng, cfg)
+        drawn["glitch_frames"] = frames
+    drawn["stance"] = climb.foot_stance(plan, motion.num_frames)
+    return motion, clean.boxes, clean.meta, drawn
 
 
 def _stance(plan: Plan) -> np.ndarray:
@@ -227,7 +273,8 @@ def make_clip(kind: str, seed: int, *, noisy: bool = False, use_cache: bool = Tr
     """
     from bwm.synth.cache import read_clip, write_clip
 
-    stem = f"{kind}_noisy{NOISE_VERSION}_{seed}" if noisy else f"{kind}_{seed}"
+    tag = f"{kind}{CLIMB_VERSION}" if kind == "tallbox" else kind
+    stem = f"{tag}_noisy{NOISE_VERSION}_{seed}" if noisy else f"{tag}_{seed}"
     path = cache_root() / f"v{SYNTH_VERSION}" / f"{stem}.npz"
     cached = read_clip(path) if use_cache and path.is_file() else None
     if cached is not None:
