@@ -1,5 +1,6 @@
 """Pushes and wrenches fire at their Table 2 intervals, with kicks inside their ranges."""
 
+import pytest
 import torch
 
 from bwm.env.config import ObservationCfg, RandomizationCfg
@@ -32,7 +33,13 @@ def _fire_steps(records, env):
     return [t for t, ids in records if env in ids.tolist()]
 
 
-def test_intervals_and_ranges():
+def _host_any(mask):
+    return bool(mask.any())
+
+
+@pytest.mark.parametrize("any_due", [None, _host_any], ids=["masked", "host-gated"])
+def test_intervals_and_ranges(any_due):
+    """Same intervals whether every tick draws (GPU) or ticks with nothing due skip (MuJoCo C)."""
     sim, gen = FakeSim(), torch.Generator().manual_seed(0)
     ev = Events(
         N,
@@ -42,6 +49,7 @@ def test_intervals_and_ranges():
         gen,
         torch.device("cpu"),
         torch.tensor([16, 23, 30]),
+        **({} if any_due is None else {"any_due": any_due}),
     )
     push_t, wrench_t = [], []
     for t in range(1000):
@@ -77,3 +85,23 @@ def test_mask_visible_about_a_third():
     ev.mask()
     assert abs(ev.visible.float().mean().item() - 1 / 3) < 0.03
     assert ev.mask_timer.min() >= 100 and ev.mask_timer.max() <= 250
+
+
+def test_nothing_due_draws_nothing():
+    """With `any_due` False the countdowns only tick: no draw, no write."""
+    sim, gen = FakeSim(), torch.Generator().manual_seed(2)
+    ev = Events(
+        N,
+        RandomizationCfg(),
+        ObservationCfg(),
+        0.02,
+        gen,
+        torch.device("cpu"),
+        torch.tensor([16, 23, 30]),
+        any_due=lambda mask: False,
+    )
+    push, state = ev.push_timer.clone(), gen.get_state()
+    ev.physics(sim)
+    ev.mask()
+    assert torch.equal(ev.push_timer, push - 1) and torch.equal(ev.mask_timer, torch.full((N,), -1))
+    assert torch.equal(gen.get_state(), state) and sim.pushes == sim.wrenches == []

@@ -3,6 +3,8 @@
 Data-dependent ops (`.item()`, `nonzero`, boolean indexing, `unique`) make the host wait for a
 GPU; counted with a dispatch mode over 50 steps in which pushes, wrenches, mask redraws, resets
 (fallen and terrain ones included) all happen, on both backends (warp on its CPU device).
+MuJoCo C may skip the work of a step where nothing is due, as it reads every mask on the host
+anyway (`Sim.may_write`); Warp never does, so its run is the path a GPU step takes.
 """
 
 from __future__ import annotations

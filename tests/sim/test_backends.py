@@ -155,3 +155,10 @@ def test_saved_state_continues_bit_for_bit(scene, backend):
             assert torch.equal(getattr(first, name), getattr(second, name)), name
     first.close()
     second.close()
+
+
+def test_may_write_reads_the_mask_only_on_mujoco(mujoco_sim, warp_sim):
+    """MuJoCo C answers from the mask (read on the host); Warp never reads it."""
+    none, one = torch.zeros(2, dtype=torch.bool), torch.tensor([False, True])
+    assert mujoco_sim.may_write(none) is False and mujoco_sim.may_write(one) is True
+    assert warp_sim.may_write(none) is True and warp_sim.may_write(one) is True

@@ -7,6 +7,8 @@ is a `bwm.sim.Sim` (MuJoCo C or MuJoCo Warp). One `step` is one 50 Hz control pe
 A training step never waits for the device: every draw is made on a generator on the env's
 device, and events and resets are computed for all environments and applied where due
 (`torch.where` on masks, masked simulator writes), so no step asks which environments are due.
+The work is skipped only where the simulator knows at no cost that nothing is due
+(`Sim.may_write`: MuJoCo C, whose physics reads every mask on the host anyway).
 """
 
 from __future__ import annotations
@@ -139,7 +141,14 @@ class TrackingEnv:
         n, rc, dev = self.num_envs, self.cfg.randomization, self.device
         self.startup = rnd.sample_startup(n, self.robot.num_joints, rc, self.gen)
         self.events = Events(
-            n, rc, self.cfg.observations, self._dt, self.gen, dev, self._wrench_bodies
+            n,
+            rc,
+            self.cfg.observations,
+            self._dt,
+            self.gen,
+            dev,
+            self._wrench_bodies,
+            any_due=self.sim.may_write,
         )
         if not self._randomize:
             return
@@ -229,8 +238,8 @@ class TrackingEnv:
         self.prev_action, self.prev_joint_vel = action.clone(), robot.joint_vel
         done = info["done"]
         self.episode_start = torch.zeros_like(done)
-        if self.cfg.auto_reset:
-            # Every step, whatever `done` holds: resampled where done, unchanged elsewhere.
+        if self.cfg.auto_reset and self.sim.may_write(done):
+            # Whatever `done` holds (on a GPU): resampled where done, unchanged elsewhere.
             self._resample(done)
             robot = self._robot_state()
             ref = self.lib.state(self.lib.global_frames(self.clip, self.frame))
@@ -288,7 +297,7 @@ class TrackingEnv:
                 qpos, self._jq, self._hard_limits, self.cfg.randomization, self.gen
             )
         fallen = fallen & mask
-        if place:
+        if place and self.sim.may_write(fallen):
             bank = self.fallen_bank.sample(self.num_envs, self.fallen_max_inclination_rad, self.gen)
             yaw = rnd.uniform(self.gen, (self.num_envs,), (-torch.pi, torch.pi), self.device)
             placed = place_fallen(bank, qpos[:, 0:2], yaw)
@@ -299,25 +308,25 @@ class TrackingEnv:
         terrain = self.lib.is_terrain
         rebuild = mask & (terrain[clips] | terrain[self.clip] | self._fresh)
         lib = self.lib
-        self.sim.set_boxes(
-            rebuild, lib.box_centers[clips], lib.box_quats[clips], lib.box_half[clips]
-        )
-        self._fresh = self._fresh & ~rebuild
+        if self.sim.may_write(rebuild):
+            self.sim.set_boxes(
+                rebuild, lib.box_centers[clips], lib.box_quats[clips], lib.box_half[clips]
+            )
+            self._fresh = self._fresh & ~rebuild
         self.sim.set_state(mask, qpos, qvel)
-        where = lambda new, cur: torch.where(  # noqa: E731
-            mask.reshape(-1, *([1] * (cur.dim() - 1))), new, cur
+        rows = lambda x: mask.view(-1, *([1] * (x.dim() - 1)))  # noqa: E731
+        self.clip, self.frame = (
+            torch.where(mask, clips, self.clip),
+            torch.where(mask, starts, self.frame),
         )
-        self.clip, self.frame = where(clips, self.clip), where(starts, self.frame)
-        self.episode_steps = where(torch.zeros_like(self.episode_steps), self.episode_steps)
-        self.fallen_start, self.recovering = (
-            where(fallen, self.fallen_start),
-            where(fallen, self.recovering),
-        )
+        self.episode_steps = self.episode_steps.masked_fill(mask, 0)
+        self.fallen_start = torch.where(mask, fallen, self.fallen_start)
+        self.recovering = torch.where(mask, fallen, self.recovering)
         self.episode_start = self.episode_start | mask
-        self.prev_action = where(torch.zeros_like(self.prev_action), self.prev_action)
-        self.prev_joint_vel = where(qvel[:, self._jd], self.prev_joint_vel)
-        self.proprio_hist = where(torch.zeros_like(self.proprio_hist), self.proprio_hist)
-        self.action_hist = where(torch.zeros_like(self.action_hist), self.action_hist)
+        self.prev_action = self.prev_action.masked_fill(rows(self.prev_action), 0.0)
+        self.prev_joint_vel = torch.where(rows(qvel), qvel[:, self._jd], self.prev_joint_vel)
+        self.proprio_hist = self.proprio_hist.masked_fill(rows(self.proprio_hist), 0.0)
+        self.action_hist = self.action_hist.masked_fill(rows(self.action_hist), 0.0)
         self.events.redraw_mask(mask)
 
     def _robot_state(self) -> TrackState:

@@ -74,7 +74,13 @@ def tracking_errors(
 
 def sigmas(cfg: RewardCfg) -> dict[str, float]:
     """Kernel width of every tracking term (paper Table 2)."""
-    return reward_sigmas(cfg)
+    return dict(_sigmas(cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _sigmas(cfg: RewardCfg) -> tuple[tuple[str, float], ...]:
+    # Read once per config: the field scan costs more than the kernels at 64 envs.
+    return tuple(reward_sigmas(cfg).items())
 
 
 @functools.lru_cache(maxsize=64)
@@ -88,7 +94,13 @@ def _constant(values: tuple, dtype: torch.dtype, device: torch.device) -> torch.
 
 def weights(cfg: RewardCfg) -> dict[str, float]:
     """Weight of every term (paper Table 2)."""
-    return {name: getattr(cfg, f"{name}_weight") for name in (*TRACKING_TERMS, *PENALTY_TERMS)}
+    return dict(_weights(cfg))
+
+
+@functools.lru_cache(maxsize=16)
+def _weights(cfg: RewardCfg) -> tuple[tuple[str, float], ...]:
+    names = (*TRACKING_TERMS, *PENALTY_TERMS)
+    return tuple((name, getattr(cfg, f"{name}_weight")) for name in names)
 
 
 def tracking_rewards(errors: dict[str, torch.Tensor], cfg: RewardCfg) -> dict[str, torch.Tensor]:

@@ -173,6 +173,10 @@ class MujocoSim(StateViews):
             mujoco.mj_forward(m, d)
             self._copy_out(i)
 
+    def may_write(self, mask: torch.Tensor) -> bool:
+        """Whether `mask` selects any env, read on the host (as every masked write does here)."""
+        return bool(mask.detach().cpu().numpy().any())
+
     def set_velocity(self, env_ids: torch.Tensor, qvel: torch.Tensor) -> None:
         """Write qvel of envs (ids or mask) and clear their warmstarts; the next step uses it."""
         rows = _rows(env_ids)

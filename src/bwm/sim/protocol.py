@@ -16,6 +16,9 @@ Writes select environments one of two ways: `env_ids`, (B,) long, with values (B
 (num_envs,) bool mask with values for every environment, of which only the masked rows are
 written. The mask form is what a training step uses: it does the same device work whatever the
 mask holds, so a GPU step never waits for the host to learn which environments changed.
+`may_write(mask)` lets a caller skip a masked write, and the work of preparing its values,
+when the backend knows at no cost that the mask selects nothing: MuJoCo C reads every mask on
+the host anyway (its physics runs there), MuJoCo Warp never looks and always answers True.
 """
 
 from __future__ import annotations
@@ -98,6 +101,12 @@ class Sim(Protocol):
 
         Also takes a mask (see the module docstring). Derived quantities and sensors are
         refreshed before it returns.
+        """
+
+    def may_write(self, mask: torch.Tensor) -> bool:
+        """Whether a write by `mask` (num_envs,) bool may select an environment.
+
+        False only when the backend knows without waiting for a device that no row is set.
         """
 
     def set_velocity(self, env_ids: torch.Tensor, qvel: torch.Tensor) -> None:

@@ -164,6 +164,10 @@ class WarpSim(StateViews):
         self._sim.forward()
         self._sync_out()
 
+    def may_write(self, mask: torch.Tensor) -> bool:
+        """Always True: reading the mask would make the host wait for the device."""
+        return True
+
     def set_velocity(self, env_ids: torch.Tensor, qvel: torch.Tensor) -> None:
         """Write qvel of envs (ids or mask), clear their warmstarts; the next step uses it."""
         self._write(self._data["qvel"], env_ids, qvel)
