@@ -28,7 +28,7 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("model",),
     ("filter",),
     ("controller",),
-    ("checkpoint", "pretrained"),
+    ("checkpoint", "run_config", "pretrained"),
     ("eval",),
     ("env",),
     ("train",),

@@ -21,7 +21,7 @@ ort = pytest.importorskip("onnxruntime")
 def exported(tmp_path_factory, g1):
     torch.manual_seed(0)
     model = BehaviorWorldModel(SMALL).eval()
-    meta = deployment_metadata(g1, SMALL, FilterCfg())
+    meta = deployment_metadata(g1, SMALL, FilterCfg(), 50.0, 10)
     path = export_onnx(model, tmp_path_factory.mktemp("onnx") / "step.onnx", meta)
     return model, path, meta
 

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
 import torch
 
 from bwm.sim import make_sim
-from bwm.sim.scene import PHYSICS_PROFILES, SceneCfg, SceneModel, eval_physics, training_physics
+from bwm.sim.scene import (
+    PHYSICS_PROFILES,
+    SceneCfg,
+    SceneModel,
+    eval_physics,
+    on_profile,
+    training_physics,
+)
 
 
 def test_profiles_differ_where_the_robot_differs_from_the_simulator():
@@ -74,3 +83,18 @@ def test_standing_on_both_profiles_is_alike_and_warp_refuses_torques(g1):
     assert heights[0] == pytest.approx(heights[1], abs=0.02)
     with pytest.raises(ValueError, match="position actuators only"):
         make_sim(g1, 1, backend="warp", scene_cfg=eval_physics())
+
+
+def test_a_profile_on_a_trained_scene_keeps_its_control_period_and_slots():
+    trained = SceneCfg(decimation=2, floor_friction=0.8, num_box_slots=8, nconmax=120)
+    assert on_profile(trained, "training") is trained
+    ev = on_profile(trained, "eval")
+    assert ev.decimation == 10 and ev.control_dt_s == pytest.approx(0.01)  # 10 x 1 ms
+    assert (ev.num_box_slots, ev.nconmax, ev.njmax) == (8, 120, trained.njmax)
+    # The physics is the profile's, friction included.
+    assert dataclasses.replace(ev, decimation=20, num_box_slots=16, nconmax=96) == eval_physics()
+    assert on_profile(SceneCfg(), "eval") == eval_physics()
+    with pytest.raises(ValueError, match="whole number"):
+        on_profile(SceneCfg(timestep_s=0.0015, decimation=1), "eval")
+    with pytest.raises(ValueError, match="unknown physics profile"):
+        on_profile(trained, "moon")

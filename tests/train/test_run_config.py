@@ -14,7 +14,8 @@ from tests.small_model import SMALL
 from bwm.cli.train import parse
 from bwm.env.config import EnvCfg, FallenCfg, ObservationCfg
 from bwm.model.config import ModelCfg, bwm_cpu_small
-from bwm.train.config import PRESETS, PPOCfg, TrainCfg, from_plain, interface_sizes
+from bwm.run_config import from_plain
+from bwm.train.config import PRESETS, PPOCfg, TrainCfg, interface_sizes
 from bwm.train.run import build_runner, cfg_from_checkpoint, make_env
 
 flat_motion, step_clip = env_fixtures.flat_motion, env_fixtures.step_clip

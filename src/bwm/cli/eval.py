@@ -96,9 +96,10 @@ def _notes(
     return lines + [f"WARNING: {w}" for w in warnings]
 
 
-def _trained_in(policies: list[str], scene: SceneCfg) -> tuple[dict, list[str]]:
+def _trained_in(scenes: dict[str, SceneCfg]) -> tuple[dict, list[str]]:
+    """What each policy trained in, and a warning for each evaluated in that same physics."""
     trained, warnings = {}, []
-    for spec in policies:
+    for spec, scene in scenes.items():
         info = es.trained_in(spec)
         trained[spec] = info
         if info is not None and es.same_physics(info["physics"], scene):
@@ -134,10 +135,11 @@ def run_eval(
     split_meta = read_meta(split_dir)
     corpora = {s: load_split(split_dir, s)[0] for s in {*splits, *(["standard"] * perturb)}}
     policies = [HOLD, *(p for p in policies if p != HOLD)]
-    scene = es.physics(physics)
-    make_env = es.env_factory(scene, cfg.seed)
+    scene = es.physics(physics)  # of a policy with no run configuration (hold, peers)
     factories = {spec: es.policy_factory(spec, cfg.r_safe) for spec in policies}
-    trained, warnings = _trained_in(policies, scene)
+    # Each policy in the scene it trained in (control period, window), under the profile.
+    envs = {spec: es.policy_env_factory(spec, physics, cfg.seed) for spec in policies}
+    trained, warnings = _trained_in({spec: sc for spec, (_, sc) in envs.items()})
     for w in warnings:
         print(f"WARNING: {w}", file=sys.stderr)
     results: dict[str, dict[str, list[dict]]] = {}
@@ -145,6 +147,7 @@ def run_eval(
     names: dict[str, str] = {}
     empty = [s for s in splits if not corpora[s].clips]
     for spec, make_policy in factories.items():
+        make_env = envs[spec][0]
         per_split: dict[str, list[dict]] = {}
         for split in splits:
             if corpora[split].clips:
@@ -165,7 +168,10 @@ def run_eval(
         "physics": asdict(scene),
         "simulator": "mujoco",
         "thresholds": cfg.thresholds(),
-        "policies": {names[s]: {"spec": s, "trained_in": trained[s]} for s in policies},
+        "policies": {
+            names[s]: {"spec": s, "trained_in": trained[s], "physics": asdict(envs[s][1])}
+            for s in policies
+        },
         "warnings": warnings,
         "splits": split_meta,
     }
@@ -234,7 +240,7 @@ def sweep_cmd(
     values = [float(r) for r in radii.split(",")]
     standard, _ = load_split(split_dir, "standard")
     ood, _ = load_split(split_dir, "ood")
-    make_env = es.env_factory(es.physics(physics), 0)
+    make_env, _ = es.policy_env_factory(str(checkpoint), es.physics(physics).profile, 0)
     mpkpe, sr = [], []
     for r in values:
         cfg = EvalCfg(r_safe=r, workers=workers)

@@ -17,7 +17,8 @@ from bwm.errors import BwmInputError
 from bwm.eval.peers import get_peer, is_peer_name
 from bwm.eval.policy import HOLD, PeerActor, load_eval_policy
 from bwm.motion.corpus import Corpus
-from bwm.sim.scene import PHYSICS_PROFILES, SceneCfg, training_physics
+from bwm.run_config import TrainedSetup, from_plain, trained_setup
+from bwm.sim.scene import PHYSICS_PROFILES, SceneCfg, on_profile, training_physics
 
 EVAL_BANK_STREAM = 1
 """Random stream of evaluation's fallen-pose bank (training's is 0)."""
@@ -32,11 +33,15 @@ def physics(name: str) -> SceneCfg:
     return PHYSICS_PROFILES[name]()
 
 
-def eval_env_cfg(scene: SceneCfg):
-    """The evaluation environment config on physics `scene`, fallen poses off training's stream."""
-    from bwm.env.config import eval_cfg
+def eval_env_cfg(scene: SceneCfg, observations=None):
+    """The evaluation environment config on physics `scene`, fallen poses off training's stream.
 
-    cfg = eval_cfg()
+    `observations` is the policy's `ObservationCfg` (default: the default one); everything else
+    is evaluation's own, the same for every policy (the Fall bank above all).
+    """
+    from bwm.env.config import EnvCfg, eval_cfg
+
+    cfg = eval_cfg(EnvCfg() if observations is None else EnvCfg(observations=observations))
     return replace(
         cfg,
         scene=scene,
@@ -45,16 +50,39 @@ def eval_env_cfg(scene: SceneCfg):
     )
 
 
-def make_env(env_cfg, seed: int, corpus: Corpus, num_envs: int):
+def make_env(env_cfg, seed: int, corpus: Corpus, num_envs: int, robot: str = "g1"):
     """A `TrackingEnv` on `corpus` (the `EnvFactory` evaluation calls in each worker)."""
     from bwm.env.env import TrackingEnv
 
-    return TrackingEnv(env_cfg, corpus, num_envs, seed=seed)
+    return TrackingEnv(env_cfg, corpus, num_envs, seed=seed, robot=robot)
 
 
 def env_factory(scene: SceneCfg, seed: int):
     """A picklable (corpus, num_envs) -> environment."""
     return partial(make_env, eval_env_cfg(scene), seed)
+
+
+def policy_env_factory(spec: str, profile: str, seed: int):
+    """The environment policy `spec` is evaluated in under physics `profile`, and its scene.
+
+    A checkpoint's stored run configuration (`bwm.run_config.trained_setup`, plain data) gives
+    the robot, the scene and the reference window it trained with; `hold` and the peer trackers
+    have none and get the defaults. The profile goes on top (`bwm.sim.scene.on_profile`):
+    "eval" replaces the physics and keeps the trained control period and box slots,
+    "training" is the trained scene itself.
+
+    Returns:
+        A picklable (corpus, num_envs) -> environment, and the `SceneCfg` it simulates.
+    """
+    from bwm.env.config import ObservationCfg
+
+    setup = TrainedSetup() if is_peer(spec) else trained_setup(spec)
+    try:
+        scene = on_profile(setup.scene, profile)
+        obs = from_plain(ObservationCfg, setup.env.get("observations") or {})
+    except ValueError as exc:
+        raise BwmInputError(spec, str(exc), "evaluate it under --physics training") from None
+    return partial(make_env, eval_env_cfg(scene, obs), seed, robot=setup.robot), scene
 
 
 def is_peer(spec: str) -> bool:

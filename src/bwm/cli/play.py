@@ -69,9 +69,18 @@ def _setup(checkpoint: Path, live: LiveOptions):
 
     from bwm.controller import Controller
     from bwm.deploy.checkpoint import load_bwm
+    from bwm.deploy.loop import LoopCfg
     from bwm.deploy.plant import SimPlant
-    from bwm.robots import get_robot
 
+    # The scene the policy trained in (its control period, friction, box slots), not defaults.
+    plant = SimPlant.trained(checkpoint, live.robot)
+    loop_hz = LoopCfg().control_hz
+    if abs(plant.control_dt_s * loop_hz - 1.0) > 1e-9:
+        raise BwmInputError(
+            checkpoint,
+            f"its policy steps at {1 / plant.control_dt_s:g} Hz, the live loop at {loop_hz:g} Hz",
+            "play a checkpoint trained at the loop's control rate",
+        )
     # One core for the whole loop: intra-op threads only add scheduling jitter at batch 1.
     torch.set_num_threads(live.threads)
     model = load_bwm(checkpoint)
@@ -79,7 +88,7 @@ def _setup(checkpoint: Path, live: LiveOptions):
     if live.compile:
         print("compiling the step (20-45 s the first time, cached after)", flush=True)
         controller.warm_up()
-    return controller, SimPlant(get_robot(live.robot))
+    return controller, plant
 
 
 def _loop_cfg(live: LiveOptions):

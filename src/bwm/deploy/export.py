@@ -167,8 +167,14 @@ def export_onnx(
     return atomic_write(path, write)
 
 
-def deployment_metadata(robot, model_cfg, filter_cfg: FilterCfg, control_hz: float = 50.0) -> dict:
-    """What a robot-side runtime needs besides the graph."""
+def deployment_metadata(
+    robot, model_cfg, filter_cfg: FilterCfg, control_hz: float, window_frames: int
+) -> dict:
+    """What a robot-side runtime needs besides the graph.
+
+    `control_hz` and `window_frames` are the trained run's (`bwm.run_config.trained_setup`): the
+    reference frames are one control period apart.
+    """
     return {
         "robot": robot.name,
         "joint_names": list(robot.joint_names),
@@ -189,8 +195,8 @@ def deployment_metadata(robot, model_cfg, filter_cfg: FilterCfg, control_hz: flo
                 "joint_vel(29)",
             ],
             "window": {
-                "frames": 10,
-                "frame_dt_s": 0.02,
+                "frames": window_frames,
+                "frame_dt_s": 1.0 / control_hz,
                 "per_frame": [
                     "ref_joint_pos(29)",
                     "ref_root_rot6d_in_robot_root(6)",

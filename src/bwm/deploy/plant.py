@@ -3,7 +3,9 @@
 A hardware plant (a G1 over the Unitree SDK) implements the same five members; `SimPlant` is
 the sim-to-sim one.
 
-The scene, gains, solver and sensors are `bwm.sim`'s (200 Hz physics, decimation 4), and s_t is
+The scene, gains, solver and sensors are `bwm.sim`'s, and `SimPlant.trained` builds the scene
+a checkpoint trained in (its stored run configuration: physics step, decimation, friction, box
+slots; the defaults, 200 Hz physics and decimation 4, for a checkpoint that stores none). s_t is
 computed by `bwm.observations.proprioception` from the same simulator fields
 `TrackingEnv` reads, so sim-to-sim sees exactly the observation training saw. The PD
 convention is training's: target = default pose + action_scale * action.
@@ -11,11 +13,13 @@ convention is training's: target = default pose + action_scale * action.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 import torch
 
+from bwm.errors import BwmInputError
 from bwm.observations import proprioception
 from bwm.robots.base import Robot
 from bwm.sim.mujoco_backend import MujocoSim
@@ -66,6 +70,26 @@ class SimPlant:
         self.action_scale = torch.tensor(robot.action_scale, dtype=torch.float32)
         self.control_dt_s = self.scene.cfg.control_dt_s
         self.terrain: Terrain | None = None
+
+    @classmethod
+    def trained(cls, checkpoint: str | Path, robot: str | None = None) -> SimPlant:
+        """The robot and scene checkpoint `checkpoint` trained in (`bwm.run_config`).
+
+        Raises:
+            BwmInputError: When `robot` is given and is not the checkpoint's robot.
+        """
+        from bwm.robots import get_robot
+        from bwm.run_config import trained_setup
+
+        setup = trained_setup(checkpoint)
+        if robot is not None and robot != setup.robot:
+            raise BwmInputError(
+                checkpoint,
+                f"its policy drives {setup.robot!r}, not {robot!r}",
+                f"drop --robot or pass --robot {setup.robot}",
+            )
+        body = get_robot(setup.robot)
+        return cls(body, SceneModel.build(body, setup.scene))
 
     def qpos_of(self, root_pos: np.ndarray, root_quat: np.ndarray, joints: np.ndarray):
         """A qpos row (nq,) from a root pose and joint angles."""

@@ -12,7 +12,7 @@ Unused slots are parked far below the floor.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Literal
 
@@ -101,6 +101,40 @@ def eval_physics() -> SceneCfg:
 
 PHYSICS_PROFILES = {"training": training_physics, "eval": eval_physics}
 """Named physics profiles (`bwm eval --physics NAME`)."""
+
+
+def on_profile(trained: SceneCfg, profile: str) -> SceneCfg:
+    """The scene a policy trained in (`trained`), under physics profile `profile`.
+
+    "training" is the trained scene itself. Any other profile replaces the physics (step,
+    solver, actuation, cones, friction) and keeps what belongs to the policy and the scene
+    rather than to the physics: the control period (the decimation is recomputed for the
+    profile's physics step), the box slots and the contact buffers.
+
+    Raises:
+        ValueError: On an unknown profile, or a control period that is no whole number of
+            the profile's physics steps.
+    """
+    if profile == "training":
+        return trained
+    if profile not in PHYSICS_PROFILES:
+        raise ValueError(
+            f"unknown physics profile {profile!r}; use one of {list(PHYSICS_PROFILES)}"
+        )
+    physics = PHYSICS_PROFILES[profile]()
+    decimation = round(trained.control_dt_s / physics.timestep_s)
+    if decimation < 1 or abs(decimation * physics.timestep_s - trained.control_dt_s) > 1e-9:
+        raise ValueError(
+            f"a control period of {trained.control_dt_s} s is no whole number of the "
+            f"{profile!r} profile's {physics.timestep_s} s physics steps"
+        )
+    return replace(
+        physics,
+        decimation=decimation,
+        num_box_slots=trained.num_box_slots,
+        nconmax=trained.nconmax,
+        njmax=trained.njmax,
+    )
 
 
 def _torque_actuators(spec: mujoco.MjSpec, robot: Robot) -> None:

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -277,41 +275,3 @@ def cpu_small() -> TrainCfg:
 
 PRESETS = {"default": TrainCfg, "paper-gpu": paper_gpu, "cpu-small": cpu_small}
 """Named run presets (`bwm train --preset NAME`); every field can still be overridden."""
-
-
-def _from_plain(tp, value):
-    """`value` (plain data: dicts, lists, numbers, strings) as type `tp`."""
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        return from_plain(tp, value)
-    if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        return _from_plain(next(a for a in args if a is not type(None)), value)
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_from_plain(args[0], v) for v in value)
-        return tuple(_from_plain(a, v) for a, v in zip(args, value, strict=True))
-    if tp is Path:
-        return Path(value)
-    if tp is float and isinstance(value, int):
-        return float(value)
-    return value
-
-
-def from_plain(cls, data):
-    """A config dataclass `cls` from `dataclasses.asdict` output (or the dataclass itself).
-
-    Checkpoints store configurations as plain data; this rebuilds them, nested dataclasses,
-    tuples and paths included. Unknown keys are an error (a config from other code).
-    """
-    if isinstance(data, cls):
-        return data
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = set(data) - names
-    if unknown:
-        raise ValueError(f"{cls.__name__} has no fields {sorted(unknown)}")
-    return cls(**{k: _from_plain(hints[k], v) for k, v in data.items() if k in names})

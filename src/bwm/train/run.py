@@ -64,7 +64,7 @@ def cfg_from_checkpoint(path: Path) -> TrainCfg:
     """
     from bwm.checkpoint import load_checkpoint
     from bwm.errors import BwmInputError
-    from bwm.train.config import from_plain
+    from bwm.run_config import from_plain
 
     stored = load_checkpoint(path)["train_cfg"]
     try:
