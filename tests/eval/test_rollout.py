@@ -20,7 +20,14 @@ from bwm.cli.eval_setup import env_factory, eval_env_cfg, make_env, policy_facto
 from bwm.eval.config import EvalCfg
 from bwm.eval.peers import HoldPeer
 from bwm.eval.policy import PeerActor
-from bwm.eval.rollout import end_effector_ids, evaluate, push_schedule, rollout_batch, score
+from bwm.eval.rollout import (
+    control_dt_s,
+    end_effector_ids,
+    evaluate,
+    push_schedule,
+    rollout_batch,
+    score,
+)
 from bwm.motion.corpus import ClipEntry, Corpus, save_corpus
 from bwm.motion.io import write_npz
 from bwm.motion.motion import Motion
@@ -67,14 +74,14 @@ def test_a_fall_fails_the_clip_which_is_still_scored_to_its_end(still_corpus, ph
     data = rollout_batch(env, PeerActor(HoldPeer(2)), torch.tensor([0, 1]), fallen=False)
     assert data["valid"].sum(1).tolist() == [39, 149]
     ee = end_effector_ids(env.robot)
-    short, long = score(data, "standard", EvalCfg(), ee)
+    short, long = score(data, "standard", EvalCfg(), ee, control_dt_s(env))
     assert short["success"] == 1.0 and short["mpkpe_w_mm"] < 50.0 and short["fell"] == 0.0
     assert long["success"] == 0.0 and long["frames"] == 149 and long["fell"] == 1.0
     # The fall shows in the error averaged over the whole clip, not only up to the fall.
     assert long["root_pos_mm"] > 4 * short["root_pos_mm"]
     assert long["failed_term"] is not None and 0.8 < long["failed_at_s"] < 2.4
     # On the Fall split the last 0.6 s must pass: the short clip does, the fallen one not.
-    fall = score(data, "fall", EvalCfg(recovery_hold_s=0.6), ee)
+    fall = score(data, "fall", EvalCfg(recovery_hold_s=0.6), ee, control_dt_s(env))
     assert [r["success"] for r in fall] == [1.0, 0.0]
 
 
@@ -88,11 +95,16 @@ def test_pushes_knock_the_held_pose_over_sooner(still_corpus):
     assert push_schedule(39, 0.02, cfg, seed=1).equal(pushes)  # seeded
     env = make_env(eval_env_cfg(eval_physics()), 0, still_corpus, 1)
     ee = end_effector_ids(env.robot)
+    dt = control_dt_s(env)
     calm = score(
-        rollout_batch(env, PeerActor(HoldPeer(1)), torch.tensor([0]), False), "standard", cfg, ee
+        rollout_batch(env, PeerActor(HoldPeer(1)), torch.tensor([0]), False),
+        "standard",
+        cfg,
+        ee,
+        dt,
     )
     data = rollout_batch(env, PeerActor(HoldPeer(1)), torch.tensor([0]), False, pushes[None])
-    pushed = score(data, "standard", cfg, ee)
+    pushed = score(data, "standard", cfg, ee, dt)
     assert pushed[0]["mpkpe_w_mm"] > calm[0]["mpkpe_w_mm"] + 10.0
 
 

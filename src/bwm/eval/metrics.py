@@ -61,7 +61,7 @@ def root_vel_mm_s(robot_vel_w: Tensor, ref_vel_w: Tensor, valid: Tensor) -> Tens
     return 1000.0 * masked_time_mean((robot_vel_w - ref_vel_w).norm(dim=-1), valid)
 
 
-def jerk_rad_s3(joint_pos: Tensor, valid: Tensor, dt_s: float = 0.02) -> Tensor:
+def jerk_rad_s3(joint_pos: Tensor, valid: Tensor, dt_s: float) -> Tensor:
     """Mean magnitude of the third finite difference of joint positions, (B, T, J) -> (B,).
 
     A third difference needs four consecutive valid frames; windows touching padding are left
@@ -126,7 +126,7 @@ def frame_failures(
     cfg: EvalCfg,
     end_effectors: Tensor,
     terrain: bool,
-    dt_s: float = 0.02,
+    dt_s: float,
     root: int = 0,
     since: Tensor | None = None,
 ) -> dict[str, Tensor]:

@@ -157,13 +157,14 @@ def score(
     split: str,
     cfg: EvalCfg,
     end_effectors: Tensor,
-    dt_s: float = 0.02,
+    dt_s: float,
     root: int = 0,
 ) -> list[dict]:
     """Per-clip metrics and the criterion's verdict from a `rollout_batch` result.
 
     MPKPE (`mpkpe_mm`) is about each side's root (paper 4.1: root position carries no meaning
-    on flat ground); the world-frame one is `mpkpe_w_mm`.
+    on flat ground); the world-frame one is `mpkpe_w_mm`. `dt_s` is the environment's control
+    period (`control_dt_s`): windows, hold times and jerk are in its frames.
     """
     v = data["valid"]
     fall = split == "fall"
