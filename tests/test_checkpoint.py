@@ -3,6 +3,7 @@ run code when unpickled, the upgrade of old files, and the `pretrained` alias.""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import os
@@ -180,6 +181,18 @@ def test_upgrade_converts_an_old_checkpoint(tmp_path, capsys):
     assert "only convert checkpoints you trust" in capsys.readouterr().err
     back = load_checkpoint(new)
     assert back["train_cfg"] == cfg and torch.equal(back["policy"]["w"], torch.ones(2))
+
+
+def test_upgrade_fills_fields_an_older_config_lacked(tmp_path):
+    # A config pickled by an older bwm unpickles without the fields added since.
+    old, new = tmp_path / "old.pt", tmp_path / "new.pt"
+    cfg = TrainCfg(num_envs=4, iterations=3)
+    stale = copy.copy(cfg)
+    object.__delattr__(stale, "env")
+    torch.save({"policy": {"w": torch.ones(2)}, "train_cfg": stale}, old)
+    assert main(["checkpoint", "upgrade", str(old), str(new)]) == 0
+    back = load_checkpoint(new)["train_cfg"]
+    assert back.num_envs == 4 and back.env == TrainCfg().env
 
 
 def test_damaged_checkpoints_give_one_clear_error(tmp_path):

@@ -78,7 +78,13 @@ def encode(value: Any) -> Any:
     if value is None or isinstance(value, bool | int | float | str | bytes | torch.Tensor):
         return value
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        fields = {f.name: encode(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        # An instance unpickled from an older bwm lacks the fields added since: they are left
+        # out here and take their defaults when decoded.
+        fields = {
+            f.name: encode(getattr(value, f.name))
+            for f in dataclasses.fields(value)
+            if hasattr(value, f.name)
+        }
         return {TAG: "dataclass", "class": _class_name(type(value)), "fields": fields}
     if _is_namedtuple(value):
         fields = {k: encode(v) for k, v in zip(value._fields, value, strict=True)}
