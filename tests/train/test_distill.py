@@ -193,6 +193,23 @@ def test_checkpoint_loads_in_eval_deploy_and_train(tmp_path):
         assert torch.equal(p, before) != name.startswith("critic."), name
 
 
+def test_fine_tuning_can_restart_the_action_noise(tmp_path):
+    from bwm.train.config import TrainCfg
+    from bwm.train.run import build_runner
+
+    runner = _runner(_cfg(tmp_path, iterations=1))
+    runner.learn()
+    path = tmp_path / "run" / "latest.pt"
+    kw = dict(num_envs=8, iterations=1, init_from=path, num_threads=1, progress=False)
+    kept = build_runner(TrainCfg(out_dir=tmp_path / "a", **kw), env=ToyEnv(8, seed=0))
+    assert torch.equal(kept.policy.action_log_std, runner.policy.action_log_std)
+    cfg = TrainCfg(out_dir=tmp_path / "b", init_action_std=0.2, **kw)
+    ft = build_runner(cfg, env=ToyEnv(8, seed=0))
+    torch.testing.assert_close(ft.policy.action_log_std.exp(), torch.full((ACTION,), 0.2))
+    with pytest.raises(ValueError, match="init_action_std"):
+        TrainCfg(init_action_std=0.0)
+
+
 def test_per_clip_teacher_is_the_one_with_the_higher_tracking_reward(g1):
     clip = standing_motion(g1, num_frames=80, wiggle_rad=0.0, yaw_rate_rad_s=0.0)
     env = TrackingEnv(EnvCfg(), [clip, clip], 2, seed=0)

@@ -174,6 +174,9 @@ class TrainCfg:
     init_from: Path | None = None
     """Checkpoint whose weights initialise a new run (fine-tuning); its network settings
     (policy kind, `model`, `mlp_hidden`) replace this config's, as the weights need them."""
+    init_action_std: float | None = None
+    """With `init_from`: restart the action noise at this std (action units; None keeps the
+    checkpoint's). A distilled student's std fits its imitation error, not exploration."""
     critic_warmup_iterations: int = 0
     """First iterations that train only the critic (value loss; actor, world model and
     learning rate untouched), so a distilled or fine-tuned actor's first policy updates follow
@@ -202,6 +205,10 @@ class TrainCfg:
             raise ValueError("critic_warmup_iterations must be >= 0")
         if self.num_envs < 1 or self.iterations < 0 or self.save_interval < 1:
             raise ValueError("num_envs and save_interval must be >= 1, iterations >= 0")
+        if self.init_action_std is not None and not (
+            math.isfinite(self.init_action_std) and self.init_action_std > 0
+        ):
+            raise ValueError(f"init_action_std must be > 0, got {self.init_action_std}")
         if self.resume is not None and self.init_from is not None:
             raise ValueError("give either resume or init_from, not both")
         if min(self.num_envs, self.phase_num_envs(2)) < self.ppo.num_minibatches:

@@ -79,6 +79,11 @@ class BWMActorCritic(nn.Module):
             self.controller = Controller(self.model, R_SAFE_TRAINING, self.num_envs)
         return self.controller
 
+    @property
+    def action_log_std(self) -> nn.Parameter:
+        """The state-independent action log-std (A,) the rollout samples with."""
+        return self.model.heads.action_log_std
+
     def set_num_envs(self, num_envs: int) -> None:
         """Act for `num_envs` environments from now on (the schedule's phase switch).
 
@@ -166,6 +171,11 @@ class BWMActorCritic(nn.Module):
 
 class MLPActorCritic(MLPTracker):
     """The MLP baseline as the runner trains it: the network plus the rollout/update calls."""
+
+    @property
+    def action_log_std(self) -> nn.Parameter:
+        """The state-independent action log-std (A,) the rollout samples with."""
+        return self.log_std
 
     def prefix(self) -> None:
         """An MLP has no history."""

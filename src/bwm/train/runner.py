@@ -9,6 +9,7 @@ the policy acted under (the first epoch's ratio is 1 to rounding).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -349,5 +350,12 @@ class Runner:
             self.episode_sums = self._zero_episode_sums()
 
     def init_from(self, path: Path) -> None:
-        """Start from another run's weights (fine-tuning); everything else is fresh."""
+        """Start from another run's weights (fine-tuning); everything else is fresh.
+
+        With `cfg.init_action_std` the exploration noise restarts at that std: a distilled
+        student's std was fit to its imitation residuals, not chosen for exploration.
+        """
         self.policy.load_state_dict(load_checkpoint(path, self.device)["policy"])
+        if self.cfg.init_action_std is not None:
+            with torch.no_grad():
+                self.policy.action_log_std.fill_(math.log(self.cfg.init_action_std))
