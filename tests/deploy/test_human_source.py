@@ -159,31 +159,3 @@ def test_serve_source_human_drives_the_policy(
     out = capsys.readouterr().out
     assert result == {"rc": 0}
     assert "running: policy running" in out
-
-
-def test_retargeting_in_a_worker_process(g1, capture):
-    import time
-
-    motion, kp = capture
-    source = HumanSource(g1, human_height_m=1.32, port=0, in_process=True)
-
-    def wait_for(n_frames: int, n_rejected: int) -> list:
-        got, deadline = [], time.monotonic() + 30
-        while len(got) < n_frames or source.stats.num_rejected < n_rejected:
-            assert time.monotonic() < deadline, "the worker did not answer"
-            got += source.poll().frames
-            time.sleep(0.005)
-        return got
-
-    try:
-        frames = []
-        for i in range(len(kp)):  # one at a time: this checks results, not throughput
-            source.receive(_msg(i, kp[i]))
-            frames += wait_for(1, 0)
-        source.receive(_msg(len(kp), kp[-1] + np.array([3.0, 0.0, 0.0])))  # a teleport
-        wait_for(0, 1)
-    finally:
-        source.close()
-    assert source.stats.rejected == {"teleport": 1}
-    got = np.stack([f.root_pos_w for f in frames])
-    assert np.linalg.norm(got - motion.root_pos_w, axis=-1)[5:].max() < 0.02

@@ -16,6 +16,7 @@ hold timeout either way.
 
 Malformed or out-of-order messages are rejected and counted by reason, never raised: parsing
 runs in the server thread and nothing it receives can reach the loop except a valid `Frame`.
+`bwm serve` runs the whole server in a process of its own (`bwm.deploy.stream_process`).
 Where the server may listen, the token a client must send first, and the rate, size and
 connection limits are in `bwm.deploy.guard`.
 """
@@ -26,6 +27,7 @@ import collections
 import json
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple, Protocol, runtime_checkable
@@ -60,6 +62,9 @@ class Poll:
     """The newest requested safety radius, if any."""
     ended: bool = False
     """The source has no more frames and never will (end of file)."""
+    times_s: list[tuple[float, float]] = field(default_factory=list)
+    """(arrived, ready) `time.perf_counter` seconds per frame: its message came in, its frame
+    joined the queue. Empty when the source does not time its frames (file replay)."""
 
 
 @dataclass
@@ -261,6 +266,10 @@ class WebSocketSource:
         self.stats = SourceStats()
         self._lock = threading.Lock()
         self._queue: collections.deque = collections.deque(maxlen=self.limits.max_queued_messages)
+        self.arrived = threading.Event()
+        """Set whenever a valid message joins the queue (a forwarding thread waits on it)."""
+        self.polled_arrivals: list[tuple[float, float, float]] = []
+        """(arrived, ready, polled) perf_counter times of the frames the last `poll` returned."""
         self._last_seq: int | None = None
         self._open: list = []
         self._active = None
@@ -282,9 +291,16 @@ class WebSocketSource:
         """ws://host:port of the server."""
         return f"ws://{self.host}:{self.port}"
 
-    def _drop(self, reason: str, count: int = 1) -> None:
+    def drop(self, reason: str, count: int = 1) -> None:
+        """Count `count` dropped messages under `reason`."""
         with self._lock:
             self.stats.rejected[reason] += count
+
+    def stats_copy(self) -> SourceStats:
+        """A consistent copy of the counters (the server thread keeps writing the originals)."""
+        with self._lock:
+            s = self.stats
+            return SourceStats(s.accepted, collections.Counter(s.rejected), s.connections)
 
     def _admit(self, conn) -> bool:
         """Count the connection; refuse it over the limit or without the token.
@@ -300,7 +316,7 @@ class WebSocketSource:
             if not full:
                 self._open.append(conn)
         if full:
-            self._drop("too_many_connections")
+            self.drop("too_many_connections")
             conn.close(1013, "too many connections")
             return False
         if self.token is not None:
@@ -309,14 +325,14 @@ class WebSocketSource:
             except (TimeoutError, WebSocketException, OSError):  # silent, gone, too big
                 first = None
             if not hello_ok(first, self.token):
-                self._drop("auth")
+                self.drop("auth")
                 conn.close(1008, "send {type: hello, token} first")
                 return False
         with self._lock:
             previous, self._active = self._active, conn
             self._last_seq = None  # each connection numbers its own frames
         if previous is not None:
-            self._drop("replaced")
+            self.drop("replaced")
             previous.close(1000, "replaced by a newer connection")
         return True
 
@@ -340,19 +356,20 @@ class WebSocketSource:
                 if conn is not self._active:
                     break
                 if not limiter.allow():  # before parsing: a flood costs almost nothing
-                    self._drop("rate_limited")
+                    self.drop("rate_limited")
                     continue
                 self.receive(text)
         except ConnectionClosed as exc:
             # A client that vanishes mid-message is the stream stopping, which the loop's
             # hold timeout handles; an oversized message is closed by the protocol (1009).
             if exc.sent is not None and exc.sent.code == 1009:
-                self._drop("oversized")
+                self.drop("oversized")
         except (WebSocketException, OSError):
             pass
 
     def receive(self, text: str | bytes) -> None:
         """Validate and queue one message (the server thread calls this; public for tests)."""
+        arrived = time.perf_counter()
         with self._lock:
             try:
                 kind, value = parse_message(text, self.num_joints)
@@ -364,12 +381,21 @@ class WebSocketSource:
             except Rejected as exc:
                 self.stats.rejected[exc.reason] += 1
                 return
-            if kind == "hello":
-                return
+        if kind != "hello":
+            self._enqueue(kind, value, arrived)
+
+    def _enqueue(self, kind: str, value: object, arrived: float) -> None:
+        """Queue a valid message; a full queue drops its oldest.
+
+        A dropped message was counted as accepted when queued, and is also counted as
+        "overflow".
+        """
+        with self._lock:
             if len(self._queue) == self._queue.maxlen:
                 self.stats.rejected["overflow"] += 1
-            self._queue.append((kind, value))
+            self._queue.append((kind, value, arrived, time.perf_counter()))
             self.stats.accepted += 1
+        self.arrived.set()
 
     def poll(self) -> Poll:
         """Drain the queue: frames in order, whether a switch came, the newest R_safe."""
@@ -377,13 +403,16 @@ class WebSocketSource:
         with self._lock:
             items = list(self._queue)
             self._queue.clear()
-        for kind, value in items:
+        for kind, value, arrived, ready in items:
             if kind == "frame":
                 out.frames.append(value)
+                out.times_s.append((arrived, ready))
             elif kind == "switch":
                 out.switch = True
             else:
                 out.r_safe = value
+        now = time.perf_counter()
+        self.polled_arrivals = [(a, r, now) for a, r in out.times_s]
         return out
 
     def close(self) -> None:

@@ -1,0 +1,193 @@
+"""The command stream served from a process of its own: the loop sees only validated frames.
+
+`ProcessSource` runs a `WebSocketSource` (or `HumanSource`) in a worker process
+(`bwm.deploy.worker`): receiving, JSON parsing, the guard's token, size and rate checks,
+validation, `seq` ordering and, for human frames, retargeting all happen there. A forwarding
+thread in that process wakes when a valid message is queued (and every `flush_s` to pass on
+the drop counters), drains the source and sends one `Batch`, of at most
+`max_frames_per_batch` frames (the newest: older ones are counted as "overflow"), through a
+queue of at most `max_batches` batches. When the loop falls behind, that queue is full, the
+forwarder waits, and meanwhile frames pile up in the source's own bounded queue, so the next
+batch carries the newest frames: latest frames win, which is what a teleoperation stream
+wants (an old pose is worth nothing once a newer one is there).
+
+The loop's `poll` takes at most `max_batches` batches with non-blocking reads: its work per
+tick is bounded whatever arrives on the socket, and a flood of garbage costs the loop's
+interpreter nothing (it is parsed, rate limited and counted in the other process's).
+Counters are copies, sent with each batch: `stats` is at most `flush_s` behind, and exact
+after `close()`.
+"""
+
+from __future__ import annotations
+
+import functools
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from bwm.deploy.guard import check_bind
+from bwm.deploy.sources import Frame, Poll, SourceStats, WebSocketSource
+from bwm.deploy.worker import Worker
+
+
+class Batch(NamedTuple):
+    """What the stream process sends the loop in one go."""
+
+    frames: list[Frame]
+    """Valid frames, oldest first."""
+    times_s: list[tuple[float, float]]
+    """(arrived, ready) perf_counter seconds per frame (one clock for all processes)."""
+    switch: bool
+    """A behaviour switch came."""
+    r_safe: float | None
+    """The newest requested R_safe, if any."""
+    stats: SourceStats
+    """The source's counters as they were when the batch left."""
+    human_w: np.ndarray | None
+    """Scaled keypoints of the newest human frame (human sources only)."""
+
+
+def websocket_source(num_joints: int, **kw) -> Callable[[], WebSocketSource]:
+    """A picklable recipe for `WebSocketSource(num_joints, **kw)` (built in the worker)."""
+    check_bind(kw.get("host", "127.0.0.1"), kw.get("token"))  # here, before spawning
+    return functools.partial(WebSocketSource, num_joints, **kw)
+
+
+def human_source(robot_name: str, **kw) -> Callable[[], WebSocketSource]:
+    """A picklable recipe for `HumanSource(get_robot(robot_name), **kw)`."""
+    check_bind(kw.get("host", "127.0.0.1"), kw.get("token"))
+    return functools.partial(_build_human, robot_name, **kw)
+
+
+def _build_human(robot_name: str, **kw) -> WebSocketSource:
+    from bwm.deploy.human_source import HumanSource
+    from bwm.robots import get_robot
+
+    return HumanSource(get_robot(robot_name), **kw)
+
+
+class ProcessSource:
+    """A `CommandSource` whose server runs in a worker process (module docstring)."""
+
+    can_see_ahead = False
+
+    def __init__(
+        self,
+        build: Callable[[], WebSocketSource],
+        *,
+        max_batches: int = 4,
+        max_frames_per_batch: int = 32,
+        flush_s: float = 0.05,
+    ) -> None:
+        """Start the stream process; returns once it listens (see `.port`).
+
+        Args:
+            build: A picklable recipe (`websocket_source`, `human_source`).
+            max_batches: Batches in flight to the loop at most, and taken per `poll` at most.
+            max_frames_per_batch: Newest frames a batch carries at most (the loop jumps a
+                stream more than look-ahead + 10 frames ahead forward anyway).
+            flush_s: Longest time between two batches while counters change.
+
+        Raises:
+            OSError: The address cannot be bound (port in use).
+        """
+        if min(max_batches, max_frames_per_batch) < 1 or flush_s <= 0:
+            raise ValueError("batch limits must be >= 1 and flush_s > 0")
+        self.max_batches = max_batches
+        self._worker = Worker(
+            _serve, (build, max_frames_per_batch, flush_s), inbox_size=1, outbox_size=max_batches
+        )
+        info = self._worker.info
+        self.host, self.port = info["host"], info["port"]
+        self.stats = SourceStats()
+        self.polled_arrivals: list[tuple[float, float, float]] = []
+        """(arrived, ready, polled) perf_counter times of the frames the last `poll` returned."""
+        if info["human"]:
+            self.latest_human_w: np.ndarray | None = None
+            """Scaled keypoints of the newest human frame, (K, 3) (for the viewer)."""
+
+    @property
+    def url(self) -> str:
+        """ws://host:port of the server."""
+        return f"ws://{self.host}:{self.port}"
+
+    @property
+    def alive(self) -> bool:
+        """The stream process is running (False after a crash, or after `close`)."""
+        return self._worker.alive
+
+    def poll(self) -> Poll:
+        """At most `max_batches` batches, merged; never blocks."""
+        out = Poll()
+        for _ in range(self.max_batches):
+            try:
+                batch = self._worker.get_nowait()
+            except queue.Empty:
+                break
+            if batch is not None:
+                self._merge(out, batch)
+        now = time.perf_counter()
+        self.polled_arrivals = [(a, r, now) for a, r in out.times_s]
+        return out
+
+    def _merge(self, out: Poll, batch: Batch) -> None:
+        out.frames += batch.frames
+        out.times_s += batch.times_s
+        out.switch = out.switch or batch.switch
+        if batch.r_safe is not None:
+            out.r_safe = batch.r_safe
+        self.stats = batch.stats
+        if batch.human_w is not None:
+            self.latest_human_w = batch.human_w
+
+    def close(self) -> None:
+        """Stop the server and its process; `stats` then holds the final counts."""
+        for batch in self._worker.close():
+            if isinstance(batch, Batch):
+                self.stats = batch.stats
+
+
+def _serve(build, max_frames: int, flush_s: float, *, inbox, outbox, ready) -> None:
+    """The stream process: serve until the parent sends None, forwarding batches."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)  # the IK's small matrices: more BLAS threads only add jitter
+    source = build()
+    stop = threading.Event()
+    forwarder = threading.Thread(
+        target=_forward, args=(source, outbox, stop, max_frames, flush_s), daemon=True
+    )
+    forwarder.start()
+    ready({"host": source.host, "port": source.port, "human": hasattr(source, "latest_human_w")})
+    while inbox.get() is not None:
+        pass
+    source.close()
+    stop.set()
+    source.arrived.set()
+    forwarder.join()
+    outbox.put(_batch(source, max_frames))  # the final counts
+
+
+def _forward(source, outbox, stop: threading.Event, max_frames: int, flush_s: float) -> None:
+    last = None
+    while not stop.is_set():
+        source.arrived.wait(flush_s)
+        source.arrived.clear()  # before draining: a message queued after this sets it again
+        batch = _batch(source, max_frames)
+        if batch.frames or batch.switch or batch.r_safe is not None or batch.stats != last:
+            outbox.put(batch)  # waits while the loop is behind (the source's queue fills)
+            last = batch.stats
+
+
+def _batch(source, max_frames: int) -> Batch:
+    poll = source.poll()
+    extra = len(poll.frames) - max_frames
+    if extra > 0:
+        source.drop("overflow", extra)
+    frames, times = poll.frames[-max_frames:], poll.times_s[-max_frames:]
+    human = getattr(source, "latest_human_w", None)
+    return Batch(frames, times, poll.switch, poll.r_safe, source.stats_copy(), human)
