@@ -205,7 +205,8 @@ def serve(
     viewer_host: str = "127.0.0.1",
     source: Literal["g1", "human"] = "g1",
     human_height_m: float = 1.75,
-    retarget_in: Literal["process", "thread"] = "process",
+    stream_in: Literal["process", "thread"] = "process",
+    phase_lock: bool = True,
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -223,12 +224,17 @@ def serve(
         source: "human" also accepts `human_frame` messages (a human skeleton), retargeted to
             the robot live (docs/retargeting.md); "g1" takes robot frames only.
         human_height_m: The performer's standing height (with `--source human`).
-        retarget_in: Where human frames are retargeted: a worker process (the IK never holds
-            the loop's interpreter lock) or the stream's receiving thread.
+        stream_in: Where the stream is received, parsed, checked and (human frames)
+            retargeted: a process of its own that hands the loop only valid frames and the
+            drop counts (nothing sent can take the loop's interpreter lock), or threads of
+            the loop's process.
+        phase_lock: Slew the 50 Hz tick's phase so that it comes just after a frame arrives
+            (each period within 15-25 ms; a jittery or absent stream leaves it free-running).
     """
+    import dataclasses
+
     from bwm.deploy.guard import BIND_FIX, check_bind, resolve_token
     from bwm.deploy.loop import LiveLoop
-    from bwm.deploy.sources import WebSocketSource
 
     token = resolve_token(token)
     try:
@@ -237,28 +243,36 @@ def serve(
         raise BwmInputError("--host", str(exc), BIND_FIX) from None
     controller, plant = _setup(checkpoint, live)
     try:
-        if source == "human":
-            from bwm.deploy.human_source import HumanSource
-
-            stream = HumanSource(
-                plant.robot,
-                human_height_m=human_height_m,
-                in_process=retarget_in == "process",
-                host=host,
-                port=port,
-                token=token,
-            )
-        else:
-            stream = WebSocketSource(plant.robot.num_joints, host=host, port=port, token=token)
+        stream = _stream(plant.robot, source, stream_in, human_height_m, host, port, token)
     except OSError as exc:
         raise BwmInputError(
             f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
         ) from None
     plant.set_pose(plant.stand_qpos())
-    loop = LiveLoop(controller, stream, plant, _loop_cfg(live))
+    cfg = _loop_cfg(live)
+    lock = dataclasses.replace(cfg.phase_lock, enabled=phase_lock)
+    loop = LiveLoop(controller, stream, plant, dataclasses.replace(cfg, phase_lock=lock))
     _pin(live.cpu, live.rt_priority)
     greeting = ", clients send the token first" if token else ""
     print(f"command stream: {stream.url} (idle until frames arrive{greeting})")
     _run(loop, viewer_port, viewer_host)
     plant.close()
     return 0
+
+
+def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port: int, token):
+    """The command source `serve` asked for (OSError: the address cannot be bound)."""
+    kw = {"host": host, "port": port, "token": token}
+    if stream_in == "process":
+        from bwm.deploy.stream_process import ProcessSource, human_source, websocket_source
+
+        if source == "human":
+            return ProcessSource(human_source(robot.name, human_height_m=height_m, **kw))
+        return ProcessSource(websocket_source(robot.num_joints, **kw))
+    if source == "human":
+        from bwm.deploy.human_source import HumanSource
+
+        return HumanSource(robot, human_height_m=height_m, **kw)
+    from bwm.deploy.sources import WebSocketSource
+
+    return WebSocketSource(robot.num_joints, **kw)

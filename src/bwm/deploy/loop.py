@@ -5,7 +5,9 @@ One step, in the strict order of paper 3.4: read the command source, build c_t a
 action into PD targets, step 200 Hz physics four times. Every stage is timed; a step that ends
 after the next tick is an overrun, and the loop then skips to the next free tick instead of
 bursting to catch up. It sleeps to hold the rate, it never free-runs (unless `Pacing.FREE_RUN`
-is asked for, for offline recording).
+is asked for, for offline recording). Against a stream whose frames are timed, the tick's
+phase follows their arrivals (`bwm.deploy.phase`: 20 ms on average, each period within
+15-25 ms), so a frame waits about 2 ms for the step that uses it instead of 0-20 ms.
 
 Modes (`LoopMode`): IDLE until the first look-ahead's worth of frames has arrived; RUNNING the
 policy; HOLD, a passive PD hold of the default stand when the stream stops for
@@ -32,9 +34,10 @@ import numpy as np
 import torch
 
 from bwm.controller import Controller, InvalidateReason
+from bwm.deploy.phase import PhaseLockCfg, PhaseState, next_period
 from bwm.deploy.plant import Plant
 from bwm.deploy.sources import CommandSource
-from bwm.deploy.timing import STAGES, StageClock, StepLog, timing_table
+from bwm.deploy.timing import STAGES, LoopReport, StageClock, StepLog, timing_table
 from bwm.deploy.window import FrameBuffer, WindowBuilder, WindowCfg
 
 
@@ -80,6 +83,8 @@ class LoopCfg:
     """Steps kept in the per-step log (21 min at 50 Hz)."""
     resync_slack_frames: int = 10
     """A stream running ahead by more than look-ahead + this is jumped forward."""
+    phase_lock: PhaseLockCfg = field(default_factory=PhaseLockCfg)
+    """Slewing of the tick's phase towards a streamed command's (`bwm.deploy.phase`)."""
     min_lead_frames: int = 5
     """The reference waits (repeats its frame) rather than come closer than this to the newest
     frame (capped at the look-ahead): after a stall shorter than the hold timeout at most
@@ -114,33 +119,6 @@ class Snapshot(NamedTuple):
     """(len(STAGES),)."""
     overruns: int
     rejected: int
-
-
-@dataclass
-class LoopReport:
-    """Summary of a run."""
-
-    steps: int
-    running_steps: int
-    overruns_after_warmup: int
-    skipped_ticks: int
-    """Ticks of the 50 Hz grid left out after overruns (steps + skipped = elapsed ticks)."""
-    achieved_hz: float
-    hold_events: int
-    switches: int
-    rejected: dict
-    stop_reason: str
-    timings: str
-
-    def text(self) -> str:
-        """Human-readable summary with the p50 / p99 timing table."""
-        return (
-            f"steps {self.steps} (policy {self.running_steps}) at {self.achieved_hz:.2f} Hz, "
-            f"overruns after warm-up {self.overruns_after_warmup} "
-            f"(ticks skipped {self.skipped_ticks}), holds {self.hold_events}, "
-            f"switches {self.switches}, rejected {self.rejected or 0}, "
-            f"stopped: {self.stop_reason}\n{self.timings}"
-        )
 
 
 class LiveLoop:
@@ -178,6 +156,9 @@ class LiveLoop:
         self._ended = False
         self._last_frame_s = 0.0
         self._pending_r_safe: float | None = None
+        self._phase = PhaseState()
+        self._ready_s: list[float] = []
+        self._poll_s = 0.0
         self._stop = threading.Event()
         self._t0 = time.perf_counter()
 
@@ -202,6 +183,8 @@ class LiveLoop:
 
     def _read_command(self, now: float) -> None:
         poll = self.source.poll()
+        self._poll_s = time.perf_counter()
+        self._ready_s = [ready for _, ready in poll.times_s]
         for frame in poll.frames:
             self.buffer.push(frame)
         if poll.frames:
@@ -351,11 +334,15 @@ class LiveLoop:
             end = time.perf_counter()
             self.log.compute_s[row] = end - start
             self.log.wake_late_s[row] = max(0.0, start - tick)
-            late = cfg.pacing is Pacing.REALTIME and end > tick + period
+            next_s, self._phase = next_period(
+                self._phase, self._ready_s, self._poll_s, period, cfg.phase_lock
+            )
+            self.log.period_s[row] = next_s
+            late = cfg.pacing is Pacing.REALTIME and end > tick + next_s
             self.log.overrun[row] = late
             if late and self.log.count > cfg.warmup_steps:
                 self.overruns += 1
-            tick += period
+            tick += next_s
             if cfg.pacing is Pacing.REALTIME:
                 if late:
                     skip = math.floor((end - tick) / period + 1.0)

@@ -1,8 +1,9 @@
-"""Per-stage timings and the per-step log of the live loop, in arrays allocated up front."""
+"""Per-stage timings, the per-step log of the live loop (arrays allocated up front), its report."""
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -62,6 +63,8 @@ class StepLog:
         self.stage_s = np.zeros((capacity, len(STAGES)))
         self.compute_s = np.zeros(capacity)
         self.wake_late_s = np.zeros(capacity)
+        self.period_s = np.zeros(capacity)
+        """Time from this step's tick to the next one (the phase lock varies it)."""
         self.overrun = np.zeros(capacity, dtype=bool)
         self.mode = np.zeros(capacity, dtype=np.int8)
         self.fired = np.zeros(capacity, dtype=bool)
@@ -110,3 +113,30 @@ def timing_table(log: StepLog, skip: int, running: np.ndarray | None = None) -> 
     p50, p99 = percentiles_ms(total)
     lines.append(f"{'step total':<14}{p50:>9.3f}{p99:>9.3f}")
     return "\n".join(lines)
+
+
+@dataclass
+class LoopReport:
+    """Summary of a run."""
+
+    steps: int
+    running_steps: int
+    overruns_after_warmup: int
+    skipped_ticks: int
+    """Ticks of the 50 Hz grid left out after overruns (steps + skipped = elapsed ticks)."""
+    achieved_hz: float
+    hold_events: int
+    switches: int
+    rejected: dict
+    stop_reason: str
+    timings: str
+
+    def text(self) -> str:
+        """Human-readable summary with the p50 / p99 timing table."""
+        return (
+            f"steps {self.steps} (policy {self.running_steps}) at {self.achieved_hz:.2f} Hz, "
+            f"overruns after warm-up {self.overruns_after_warmup} "
+            f"(ticks skipped {self.skipped_ticks}), holds {self.hold_events}, "
+            f"switches {self.switches}, rejected {self.rejected or 0}, "
+            f"stopped: {self.stop_reason}\n{self.timings}"
+        )
