@@ -6,13 +6,18 @@ same connection, one garbage message of a known kind every 5th frame, a flood of
 1,000 messages/s for 5 s, an oversized message (which closes the connection; the client
 reconnects), and a deliberate disconnect for 0.5 s (the loop holds, then resumes on the
 reconnect with a fresh `seq`); an intruder without the token tries ten times. Paper-size BWM,
-untrained weights (timing does not depend on them), one torch thread.
+untrained weights (timing does not depend on them), one torch thread. The server runs where
+`bwm serve` runs it: in a process of its own (`--stream-in process`), or in threads of the
+loop's process (`--stream-in thread`, for comparison).
 
-Prints, per run: overruns after warm-up, holds, the step's p50 / p99, the drops by reason,
-and whether every message the client sent was counted (accepted + dropped = sent). Asserts
-nothing about timing. Loopback only; every phase is bounded in time.
+Prints, per run: overruns after warm-up, holds, the step's p50 / p99 and its read_command
+stage's (the loop's share of the stream), the periods the phase lock used, the drops by
+reason, whether every message the client sent was counted (accepted + dropped = sent; an
+"overflow" drop is a frame accepted, then displaced by newer ones, so it is not added), and
+whether the stream process was still alive at the end. Asserts nothing about timing. Loopback
+only; every phase is bounded in time.
 
-    .venv/bin/python benchmarks/live_abuse.py [--duration-s 60] [--clip NAME]
+    .venv/bin/python benchmarks/live_abuse.py [--duration-s 60] [--repeats 2] [--clip NAME]
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import textwrap
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -35,6 +41,8 @@ from bwm.controller import Controller
 from bwm.deploy.loop import LiveLoop, LoopCfg
 from bwm.deploy.plant import SimPlant
 from bwm.deploy.sources import WebSocketSource
+from bwm.deploy.stream_process import ProcessSource, websocket_source
+from bwm.deploy.timing import STAGES
 from bwm.model import BehaviorWorldModel, ModelCfg
 from bwm.motion.io import read_motion
 from bwm.motion.samples import fetch_samples
@@ -118,6 +126,10 @@ class Args:
     """Flood length (started at 30% of the run)."""
     threads: int = 1
     """Torch threads."""
+    stream_in: Literal["process", "thread"] = "process"
+    """Where the server runs (`bwm serve --stream-in`)."""
+    repeats: int = 1
+    """Clean and abuse runs, alternating, this many times each."""
 
 
 def _clip_file(args: Args, folder: Path) -> Path:
@@ -136,7 +148,10 @@ def run(args: Args, clip: Path, abuse: bool) -> dict:
     plant.set_pose(plant.stand_qpos())
     torch.manual_seed(0)
     controller = Controller(BehaviorWorldModel(ModelCfg()).eval(), 3.0)
-    source = WebSocketSource(robot.num_joints, port=0, token=TOKEN)
+    if args.stream_in == "process":
+        source = ProcessSource(websocket_source(robot.num_joints, port=0, token=TOKEN))
+    else:
+        source = WebSocketSource(robot.num_joints, port=0, token=TOKEN)
     loop = LiveLoop(controller, source, plant, LoopCfg(max_duration_s=args.duration_s + 3.0))
     argv = [source.url, TOKEN, str(clip), str(args.duration_s), "1" if abuse else "0"]
     argv += [str(args.flood_hz), str(args.flood_s)]
@@ -147,16 +162,22 @@ def run(args: Args, clip: Path, abuse: bool) -> dict:
     threading.Thread(target=lambda: (client.wait(), loop.stop("client done")), daemon=True).start()
     report = loop.run()
     out, _ = client.communicate(timeout=args.duration_s + 60)
-    loop.close()
+    alive = getattr(source, "alive", True)
+    loop.close()  # closes the source: its counts are final
     plant.close()
-    skip = loop.cfg.warmup_steps
-    step_s = loop.log.compute_s[skip : loop.log.count]
+    skip, n = loop.cfg.warmup_steps, loop.log.count
+    step_s = loop.log.compute_s[skip:n]
+    read_s = loop.log.stage_s[skip:n, STAGES.index("read_command")]
+    period_ms = 1e3 * loop.log.period_s[skip:n]
     sent = json.loads(out.strip().splitlines()[-1]) if client.returncode == 0 else {}
     rejected = dict(source.stats.rejected)
-    counted = source.stats.accepted + sum(
-        v for k, v in rejected.items() if k not in CONNECTION_REASONS
-    )
+    not_added = (*CONNECTION_REASONS, "overflow")
+    counted = source.stats.accepted + sum(v for k, v in rejected.items() if k not in not_added)
     return {
+        "read_p50_ms": 1e3 * float(np.percentile(read_s, 50)),
+        "read_p99_ms": 1e3 * float(np.percentile(read_s, 99)),
+        "period_ms": (float(period_ms.min()), float(period_ms.max())),
+        "alive": alive,
         "overruns": report.overruns_after_warmup,
         "holds": report.hold_events,
         "steps": report.steps,
@@ -175,6 +196,11 @@ def _print(name: str, r: dict) -> None:
         f"{r['holds']}, step p50 {r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, client exit "
         f"{r['client_rc']}"
     )
+    lo, hi = r["period_ms"]
+    print(
+        f"       read_command p50 {r['read_p50_ms']:.3f} ms, p99 {r['read_p99_ms']:.3f} ms; "
+        f"periods {lo:.2f}-{hi:.2f} ms; stream process alive at the end: {r['alive']}"
+    )
     print(f"       sent {r['sent']}")
     print(f"       dropped by reason {dict(sorted(r['rejected'].items()))}")
     print(f"       messages sent but not counted: {r['uncounted']}")
@@ -185,17 +211,20 @@ def main(args: Args) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         clip = _clip_file(args, Path(tmp))
         before = os.getloadavg()
-        clean = run(args, clip, abuse=False)
-        abused = run(args, clip, abuse=True)
+        pairs = [(run(args, clip, False), run(args, clip, True)) for _ in range(args.repeats)]
         after = os.getloadavg()
-    print(f"clip {args.clip}, {args.duration_s:g} s per run, torch threads {args.threads}")
-    print(f"load average before {before[0]:.2f} / after {after[0]:.2f} on {os.cpu_count()} cores")
-    _print("clean", clean)
-    _print("abuse", abused)
     print(
-        f"overruns beyond the clean run: {abused['overruns'] - clean['overruns']}, "
-        f"p99 ratio abuse/clean {abused['p99_ms'] / clean['p99_ms']:.2f}"
+        f"clip {args.clip}, {args.duration_s:g} s per run, torch threads {args.threads}, "
+        f"stream in {args.stream_in}"
     )
+    print(f"load average before {before[0]:.2f} / after {after[0]:.2f} on {os.cpu_count()} cores")
+    for clean, abused in pairs:
+        _print("clean", clean)
+        _print("abuse", abused)
+        print(
+            f"overruns beyond the clean run: {abused['overruns'] - clean['overruns']}, "
+            f"p99 ratio abuse/clean {abused['p99_ms'] / clean['p99_ms']:.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -9,11 +9,13 @@
   with another retarget of the same take (holosoma's offline `sub3_largebox_003_mj.npz` from
   bwm's samples): mean keypoint distance over the 14 tracked links after aligning the start,
   per link, foot sliding in contact, floor and self-penetration of both;
-- serve latency (`--serve-s`): `bwm serve --source human` in-process with a small untrained
-  network (timing needs no skill), a client streaming the capture at 50 Hz over the
-  WebSocket; milliseconds from a frame's arrival to the end of the first control step that
-  has it in the reference window (retargeting, queueing until the loop polls, the step), for
-  human frames and, as the baseline in the same run, the robot frames they retarget to;
+- serve latency (`--serve-s`): `bwm serve --source human` as it runs (the stream in its own
+  process, retargeting there) with a small untrained network (timing needs no skill), a
+  client streaming the capture at 50 Hz over the WebSocket; milliseconds from a frame's
+  arrival to the end of the first control step that has it in the reference window
+  (retargeting, queueing until the loop polls, the step), for human frames and, as the
+  baseline, the robot frames they retarget to, each with the tick phase-locked to the stream
+  and free-running;
 - `--picture PNG`: both retargets side by side at a few instants (MuJoCo offscreen render),
   the scaled human keypoints drawn as dots on ours.
 
@@ -152,9 +154,10 @@ def serve_latency(human, height_m: float, seconds: float) -> dict:
                            "root_quat": q[3:7].tolist(),
                            "joint_pos": q[rm.joint_qpos_adr].tolist()})  # fmt: skip
     return {
-        "human, worker process": _serve_run(robot, height_m, human_msgs, seconds, True),
-        "human, server thread": _serve_run(robot, height_m, human_msgs, seconds, False),
-        "robot frames": _serve_run(robot, height_m, robot_msgs, seconds, False),
+        "human frames, phase-locked": _serve_run(robot, height_m, human_msgs, seconds, True),
+        "robot frames, phase-locked": _serve_run(robot, height_m, robot_msgs, seconds, True),
+        "human frames, free-running": _serve_run(robot, height_m, human_msgs, seconds, False),
+        "robot frames, free-running": _serve_run(robot, height_m, robot_msgs, seconds, False),
     }
 
 
@@ -165,19 +168,40 @@ def _ping_pong(frames: np.ndarray, n: int) -> np.ndarray:
     return frames[np.where(i < len(frames), i, period - i)]
 
 
+CLIENT = """
+import sys, time
+from websockets.sync.client import connect
+url, path, hz = sys.argv[1], sys.argv[2], float(sys.argv[3])
+lines = open(path).read().splitlines()
+with connect(url) as ws:
+    start = time.perf_counter()
+    for i, line in enumerate(lines):
+        ws.send(line)
+        time.sleep(max(0.0, start + (i + 1) / hz - time.perf_counter()))
+"""
+"""The streaming client: its own process, as a rig is, sending one message per 1 / hz."""
+
+CLIENT_HZ = 50.25
+"""The client's clock runs 0.5 % fast against the loop's, as an unsynchronised rig's may (less):
+its phase against the tick sweeps the whole 20 ms every 4 s, so a run sees every phase."""
+
+
 def _serve_run(
-    robot, height_m: float, messages: list[dict], seconds: float, in_process: bool
+    robot, height_m: float, messages: list[dict], seconds: float, phase_lock: bool
 ) -> dict:
+    import dataclasses
     import json
-    import threading
+    import subprocess
+    import sys
 
     import torch
-    from websockets.sync.client import connect
 
     from bwm.controller import Controller
-    from bwm.deploy.human_source import HumanSource, LatencyProbe
+    from bwm.deploy.human_source import LatencyProbe
     from bwm.deploy.loop import LiveLoop, LoopCfg
+    from bwm.deploy.phase import PhaseLockCfg
     from bwm.deploy.plant import SimPlant
+    from bwm.deploy.stream_process import ProcessSource, human_source
     from bwm.model import BehaviorWorldModel
     from bwm.model.config import bwm_cpu_small
 
@@ -185,28 +209,26 @@ def _serve_run(
     model = BehaviorWorldModel(bwm_cpu_small()).eval()  # timing needs no skill
     plant = SimPlant(robot)
     plant.set_pose(plant.stand_qpos())
-    source = HumanSource(robot, human_height_m=height_m, port=0, in_process=in_process)
+    source = ProcessSource(human_source(robot.name, human_height_m=height_m, port=0))
     probe = LatencyProbe(source)
-    cfg = LoopCfg(max_duration_s=seconds)
+    lock = dataclasses.replace(PhaseLockCfg(), enabled=phase_lock)
+    cfg = LoopCfg(max_duration_s=seconds, phase_lock=lock)
     loop = LiveLoop(Controller(model, 3.0), source, plant, cfg, [probe])
 
-    def client() -> None:
-        with connect(source.url) as ws:
-            start = time.perf_counter()
-            for i, msg in enumerate(messages):
-                ws.send(json.dumps(msg))
-                time.sleep(max(0.0, start + (i + 1) * 0.02 - time.perf_counter()))
-
-    thread = threading.Thread(target=client, daemon=True)
-    thread.start()
-    report = loop.run()
-    thread.join(timeout=5.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        lines = Path(tmp) / "messages.jsonl"
+        lines.write_text("".join(json.dumps(m) + "\n" for m in messages))
+        argv = [sys.executable, "-c", CLIENT, source.url, str(lines), str(CLIENT_HZ)]
+        client = subprocess.Popen(argv)
+        report = loop.run()
+        client.wait(timeout=30)
     loop.close()
-    source.close()
     plant.close()
     spans_ms = 1e3 * np.array(probe.spans_s[50:])  # after the loop's warm-up
     lat_ms = spans_ms[:, 2]
+    period_ms = 1e3 * loop.log.period_s[cfg.warmup_steps : loop.log.count]
     return {
+        "periods_ms": f"{period_ms.min():.1f}-{period_ms.max():.1f}",
         "frames": len(lat_ms),
         "p50_ms": np.median(lat_ms),
         "p99_ms": np.percentile(lat_ms, 99),
@@ -315,6 +337,7 @@ def main() -> None:
                 "to polled p50 (ms)",
                 "to step end p50 (ms)",
                 "p99 (ms)",
+                "periods (ms)",
                 "rejected",
                 "loop overruns",
             ]
@@ -326,15 +349,17 @@ def main() -> None:
                     f"{r['polled_p50_ms']:.1f}",
                     f"{r['p50_ms']:.1f}",
                     f"{r['p99_ms']:.1f}",
+                    r["periods_ms"],
                     r["rejected"] or "none",
                     r["overruns"],
                 ]
                 for kind, r in lat.items()
             ]
             print(markdown_table(header, rows))  # fmt: skip
-            for kind in ("human, worker process", "human, server thread"):
-                ratio = lat[kind]["p50_ms"] / lat["robot frames"]["p50_ms"]
-                print(f"{kind} / robot frames, p50: {ratio:.2f}")
+            for how in ("phase-locked", "free-running"):
+                human, robot_ = lat[f"human frames, {how}"], lat[f"robot frames, {how}"]
+                ratio = human["p50_ms"] / robot_["p50_ms"]
+                print(f"human / robot frames, {how}, p50: {ratio:.2f}")
         if args.reference is not None:
             ours, ref, rows, link_rows = quality(human, height, args.reference)
             print(markdown_table(["measure", "bwm (causal)", "reference"], rows))

@@ -262,17 +262,20 @@ def serve(
 
 def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port: int, token):
     """The command source `serve` asked for (OSError: the address cannot be bound)."""
-    kw = {"host": host, "port": port, "token": token}
     if stream_in == "process":
         from bwm.deploy.stream_process import ProcessSource, human_source, websocket_source
 
         if source == "human":
-            return ProcessSource(human_source(robot.name, human_height_m=height_m, **kw))
-        return ProcessSource(websocket_source(robot.num_joints, **kw))
+            build = human_source(
+                robot.name, human_height_m=height_m, host=host, port=port, token=token
+            )
+        else:
+            build = websocket_source(robot.num_joints, host=host, port=port, token=token)
+        return ProcessSource(build)
     if source == "human":
         from bwm.deploy.human_source import HumanSource
 
-        return HumanSource(robot, human_height_m=height_m, **kw)
+        return HumanSource(robot, human_height_m=height_m, host=host, port=port, token=token)
     from bwm.deploy.sources import WebSocketSource
 
-    return WebSocketSource(robot.num_joints, **kw)
+    return WebSocketSource(robot.num_joints, host=host, port=port, token=token)

@@ -14,9 +14,10 @@ messages in order, and JSON text is easy to produce and debug from any language.
 LAN, TCP's head-of-line blocking is not the limit; a stalled stream is detected by the loop's
 hold timeout either way.
 
-Malformed or out-of-order messages are rejected and counted by reason, never raised: parsing
-runs in the server thread and nothing it receives can reach the loop except a valid `Frame`.
-`bwm serve` runs the whole server in a process of its own (`bwm.deploy.stream_process`).
+Malformed or out-of-order messages are rejected and counted by reason, never raised
+(`bwm.deploy.messages` validates them): parsing runs in the server thread and nothing it
+receives can reach the loop except a valid `Frame`. `bwm serve` runs the whole server in a
+process of its own (`bwm.deploy.stream_process`).
 Where the server may listen, the token a client must send first, and the rate, size and
 connection limits are in `bwm.deploy.guard`.
 """
@@ -24,30 +25,27 @@ connection limits are in `bwm.deploy.guard`.
 from __future__ import annotations
 
 import collections
-import json
-import math
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple, Protocol, runtime_checkable
-
-import numpy as np
+from typing import Protocol, runtime_checkable
 
 from bwm.deploy.guard import RateLimiter, StreamLimits, check_bind, hello_ok
+from bwm.deploy.messages import Frame, Rejected, parse_message
 from bwm.motion.io import LAFAN_CSV_FPS
-from bwm.motion.motion import UNIT_QUAT_TOLERANCE, Motion
+from bwm.motion.motion import Motion
 
-
-class Frame(NamedTuple):
-    """One reference frame: the pose the command source wants the robot in, 0.02 s apart."""
-
-    root_pos_w: np.ndarray
-    """Root (pelvis) position in the world, metres, (3,)."""
-    root_quat_w: np.ndarray
-    """Root orientation w, x, y, z, unit norm, (4,)."""
-    joint_pos: np.ndarray
-    """Joint angles in the robot's control order, radians, (J,)."""
+__all__ = [
+    "CommandSource",
+    "FileSource",
+    "Frame",
+    "Poll",
+    "Rejected",
+    "SourceStats",
+    "WebSocketSource",
+    "parse_message",
+]
 
 
 @dataclass
@@ -148,80 +146,6 @@ class FileSource:
 
     def close(self) -> None:
         """Nothing to release."""
-
-
-class Rejected(ValueError):
-    """A message that is not valid; `reason` is the counter key."""
-
-    def __init__(self, reason: str) -> None:
-        """Remember the reason."""
-        super().__init__(reason)
-        self.reason = reason
-
-
-def _vector(msg: dict, key: str, n: int) -> np.ndarray:
-    value = msg.get(key)
-    if not isinstance(value, list) or len(value) != n:
-        raise Rejected(f"bad_{key}")
-    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value):
-        raise Rejected(f"bad_{key}")
-    arr = np.asarray(value, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        raise Rejected("non_finite")
-    return arr
-
-
-def _r_safe(value: object) -> float:
-    if value == "inf":
-        return math.inf
-    if not isinstance(value, int | float) or isinstance(value, bool):
-        raise Rejected("bad_r_safe")
-    value = float(value)
-    if math.isnan(value) or value < 0:
-        raise Rejected("bad_r_safe")
-    return value
-
-
-def parse_message(text: str | bytes, num_joints: int) -> tuple[str, object]:
-    """Validate one message; returns ("frame", (seq, Frame)), ("switch", None) or ("r_safe", r).
-
-    Messages are JSON objects with a "type":
-      {"type": "frame", "seq": int, "root_pos": [3], "root_quat": [4 wxyz], "joint_pos": [J]}
-      {"type": "switch"}                 a behaviour switch: the filter passes the next step
-      {"type": "r_safe", "value": 2.5}   new safety radius (>= 0, or "inf"), next step on
-      {"type": "hello", ...}             a client's greeting (its token, `bwm.deploy.guard`)
-
-    Returns ("hello", None) for a greeting, which the caller ignores.
-
-    Raises:
-        Rejected: With a short reason ("binary", "json", "not_object", "type", "seq",
-            "bad_root_pos", "bad_root_quat", "bad_joint_pos", "non_finite", "quat_norm",
-            "bad_r_safe").
-    """
-    if isinstance(text, bytes):
-        raise Rejected("binary")
-    try:
-        msg = json.loads(text)
-    except (ValueError, RecursionError):
-        raise Rejected("json") from None
-    if not isinstance(msg, dict):
-        raise Rejected("not_object")
-    kind = msg.get("type")
-    if kind in ("switch", "hello"):
-        return kind, None
-    if kind == "r_safe":
-        return "r_safe", _r_safe(msg.get("value"))
-    if kind != "frame":
-        raise Rejected("type")
-    seq = msg.get("seq")
-    if not isinstance(seq, int) or isinstance(seq, bool):
-        raise Rejected("seq")
-    pos, quat = _vector(msg, "root_pos", 3), _vector(msg, "root_quat", 4)
-    joints = _vector(msg, "joint_pos", num_joints)
-    norm = float(np.linalg.norm(quat))
-    if abs(norm - 1.0) > UNIT_QUAT_TOLERANCE:
-        raise Rejected("quat_norm")
-    return "frame", (seq, Frame(pos, quat / norm, joints))
 
 
 class WebSocketSource:
