@@ -11,11 +11,11 @@ Each accepted message is retargeted to a G1 frame by the causal retargeter of `b
 (a few milliseconds) in the server thread; `bwm serve` runs that server in a process of its
 own (`bwm.deploy.stream_process`), so the IK never holds the control loop's interpreter lock.
 The G1 frame joins the same bounded queue as sent G1 frames, so the control loop never waits
-on IK. Bad human frames are
-rejected and counted by reason beside the G1 ones: the message's own faults ("human_json",
-"unknown_skeleton", "bad_positions", "out_of_order") and the retargeter's frame checks
-("missing_joint", "non_finite", "teleport", "bone_length"). A new connection starts a new
-stream: the retargeter is reset and starts again from the default pose.
+on IK. Bad human frames are rejected and counted by reason beside the G1 ones: the message's
+own faults ("human_json", "unknown_skeleton", "bad_positions", "out_of_order") and the
+retargeter's frame checks ("missing_joint", "non_finite", "teleport", "bone_length"). A new
+connection starts a new stream: the retargeter is reset and starts again from the default
+pose.
 
 `LatencyProbe`, a loop observer, measures how long a frame (human or robot) takes from
 arriving to the first PD target computed with it in the reference window.

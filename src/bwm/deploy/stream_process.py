@@ -20,6 +20,7 @@ after `close()`.
 
 from __future__ import annotations
 
+import collections
 import functools
 import queue
 import threading
@@ -35,20 +36,38 @@ from bwm.deploy.worker import Worker
 
 
 class Batch(NamedTuple):
-    """What the stream process sends the loop in one go."""
+    """What the stream process sends the loop in one go (plain values: cheap to unpickle)."""
 
-    frames: list[Frame]
-    """Valid frames, oldest first."""
-    times_s: list[tuple[float, float]]
-    """(arrived, ready) perf_counter seconds per frame (one clock for all processes)."""
+    frames: bytes
+    """Valid frames, oldest first: float64 rows of root position (3), root quaternion (4),
+    joint angles (J), then the (arrived, ready) perf_counter seconds (one clock for all
+    processes)."""
     switch: bool
     """A behaviour switch came."""
     r_safe: float | None
     """The newest requested R_safe, if any."""
-    stats: SourceStats
-    """The source's counters as they were when the batch left."""
+    stats: tuple[int, int, tuple[tuple[str, int], ...]] | None
+    """(accepted, connections, rejected by reason) when they changed since the last batch."""
     human_w: np.ndarray | None
     """Scaled keypoints of the newest human frame (human sources only)."""
+
+
+def _pack(frames: list[Frame], times_s: list[tuple[float, float]]) -> bytes:
+    rows = [np.concatenate([*f, t]) for f, t in zip(frames, times_s, strict=True)]
+    return np.stack(rows).tobytes() if rows else b""
+
+
+def _unpack(data: bytes, num_joints: int) -> tuple[list[Frame], list[tuple[float, float]]]:
+    if not data:
+        return [], []
+    rows = np.frombuffer(data, dtype=np.float64).reshape(-1, 7 + num_joints + 2)
+    frames = [Frame(r[:3], r[3:7], r[7:-2]) for r in rows]
+    return frames, [(float(r[-2]), float(r[-1])) for r in rows]
+
+
+def _stats(packed: tuple[int, int, tuple[tuple[str, int], ...]]) -> SourceStats:
+    accepted, connections, rejected = packed
+    return SourceStats(accepted, collections.Counter(dict(rejected)), connections)
 
 
 def websocket_source(num_joints: int, **kw) -> Callable[[], WebSocketSource]:
@@ -102,7 +121,7 @@ class ProcessSource:
             _serve, (build, max_frames_per_batch, flush_s), inbox_size=1, outbox_size=max_batches
         )
         info = self._worker.info
-        self.host, self.port = info["host"], info["port"]
+        self.host, self.port, self.num_joints = info["host"], info["port"], info["num_joints"]
         self.stats = SourceStats()
         self.polled_arrivals: list[tuple[float, float, float]] = []
         """(arrived, ready, polled) perf_counter times of the frames the last `poll` returned."""
@@ -135,20 +154,22 @@ class ProcessSource:
         return out
 
     def _merge(self, out: Poll, batch: Batch) -> None:
-        out.frames += batch.frames
-        out.times_s += batch.times_s
+        frames, times = _unpack(batch.frames, self.num_joints)
+        out.frames += frames
+        out.times_s += times
         out.switch = out.switch or batch.switch
         if batch.r_safe is not None:
             out.r_safe = batch.r_safe
-        self.stats = batch.stats
+        if batch.stats is not None:
+            self.stats = _stats(batch.stats)
         if batch.human_w is not None:
             self.latest_human_w = batch.human_w
 
     def close(self) -> None:
         """Stop the server and its process; `stats` then holds the final counts."""
         for batch in self._worker.close():
-            if isinstance(batch, Batch):
-                self.stats = batch.stats
+            if isinstance(batch, Batch) and batch.stats is not None:
+                self.stats = _stats(batch.stats)
 
 
 def _serve(build, max_frames: int, flush_s: float, *, inbox, outbox, ready) -> None:
@@ -162,14 +183,17 @@ def _serve(build, max_frames: int, flush_s: float, *, inbox, outbox, ready) -> N
         target=_forward, args=(source, outbox, stop, max_frames, flush_s), daemon=True
     )
     forwarder.start()
-    ready({"host": source.host, "port": source.port, "human": hasattr(source, "latest_human_w")})
+    human = hasattr(source, "latest_human_w")
+    ready(
+        {"host": source.host, "port": source.port, "num_joints": source.num_joints, "human": human}
+    )
     while inbox.get() is not None:
         pass
     source.close()
     stop.set()
     source.arrived.set()
     forwarder.join()
-    outbox.put(_batch(source, max_frames))  # the final counts
+    outbox.put(_batch(source, max_frames, None))  # the final counts
 
 
 def _forward(source, outbox, stop: threading.Event, max_frames: int, flush_s: float) -> None:
@@ -177,17 +201,20 @@ def _forward(source, outbox, stop: threading.Event, max_frames: int, flush_s: fl
     while not stop.is_set():
         source.arrived.wait(flush_s)
         source.arrived.clear()  # before draining: a message queued after this sets it again
-        batch = _batch(source, max_frames)
-        if batch.frames or batch.switch or batch.r_safe is not None or batch.stats != last:
+        batch = _batch(source, max_frames, last)
+        if batch.frames or batch.switch or batch.r_safe is not None or batch.stats is not None:
             outbox.put(batch)  # waits while the loop is behind (the source's queue fills)
-            last = batch.stats
+            last = batch.stats or last
 
 
-def _batch(source, max_frames: int) -> Batch:
+def _batch(source, max_frames: int, last) -> Batch:
+    """Drain `source`; counters only when they differ from `last` (the ones sent before)."""
     poll = source.poll()
     extra = len(poll.frames) - max_frames
     if extra > 0:
         source.drop("overflow", extra)
-    frames, times = poll.frames[-max_frames:], poll.times_s[-max_frames:]
-    human = getattr(source, "latest_human_w", None)
-    return Batch(frames, times, poll.switch, poll.r_safe, source.stats_copy(), human)
+    frames = _pack(poll.frames[-max_frames:], poll.times_s[-max_frames:])
+    s = source.stats_copy()
+    stats = (s.accepted, s.connections, tuple(sorted(s.rejected.items())))
+    human = getattr(source, "latest_human_w", None) if frames else None
+    return Batch(frames, poll.switch, poll.r_safe, None if stats == last else stats, human)
