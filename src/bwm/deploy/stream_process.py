@@ -176,8 +176,10 @@ def _serve(build, max_frames: int, flush_s: float, *, inbox, outbox, ready) -> N
     """The stream process: serve until the parent sends None, forwarding batches."""
     from threadpoolctl import threadpool_limits
 
-    threadpool_limits(1)  # the IK's small matrices: more BLAS threads only add jitter
     source = build()
+    # After the build, which loads the IK's BLAS libraries: on small matrices more threads only
+    # add jitter, and idle OpenBLAS threads spin, taking a core from the loop after each frame.
+    threadpool_limits(1)
     stop = threading.Event()
     forwarder = threading.Thread(
         target=_forward, args=(source, outbox, stop, max_frames, flush_s), daemon=True
