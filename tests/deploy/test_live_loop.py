@@ -46,6 +46,7 @@ def test_file_replay_runs_from_the_first_step_to_the_end(small_model, plant, g1)
     assert not log.passed_through[1 : log.count].any()
     assert log.ref_index[: log.count].tolist() == list(range(log.count))
     assert report.running_steps == 39 and "transformer" in report.timings
+    assert (log.period_s[: log.count] == FREE.period_s).all()  # untimed frames: no phase lock
 
 
 def test_compiled_step_replays_the_same_run_without_recompiling(small_model, g1):

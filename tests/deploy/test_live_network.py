@@ -90,11 +90,17 @@ def test_second_process_frames_garbage_pause_switch(small_model, plant, g1, one_
     print(report.text())
     log, n = loop.log, loop.log.count
     mode, passed = log.mode[:n], log.passed_through[:n]
-    # It kept its rate: every step starts on the 50 Hz grid, an overrun skips the ticks it
-    # missed instead of bursting through them, so steps + skipped ticks = elapsed ticks. The
-    # overrun bound is loose because a shared CI core preempts; benchmarks measure, tests don't.
-    assert abs(n + report.skipped_ticks - 7.5 * 50) <= 2, report.text()
+    # It kept its rate: every step starts on its tick (the phase lock moves ticks, so they are
+    # summed from the logged periods), an overrun skips the ticks it missed instead of bursting
+    # through them, so the steps' periods plus the skipped ticks fill the run. The overrun
+    # bound is loose because a shared CI core preempts; benchmarks measure, tests don't.
+    ticks_s = log.period_s[: n - 1].sum() + report.skipped_ticks * cfg.period_s
+    assert abs(ticks_s - 7.5) <= 2 * cfg.period_s, report.text()
     assert report.overruns_after_warmup <= 0.1 * n, report.text()
+    # The tick follows the sender's phase, each period within the lock's bounds (15-25 ms).
+    lock, periods = cfg.phase_lock, log.period_s[:n]
+    assert periods.min() >= cfg.period_s - lock.max_slew_s - 1e-12
+    assert periods.max() <= cfg.period_s + lock.max_slew_s + 1e-12
     # Garbage rejected and counted by reason, nothing else lost.
     assert src.stats.rejected == GARBAGE
     assert src.stats.accepted == 100 + 25 + 40 + 1 + 40 + 1 + 25
