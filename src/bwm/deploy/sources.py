@@ -14,8 +14,10 @@ messages in order, and JSON text is easy to produce and debug from any language.
 LAN, TCP's head-of-line blocking is not the limit; a stalled stream is detected by the loop's
 hold timeout either way.
 
-Malformed or out-of-order messages are rejected and counted by reason, never raised: parsing
-runs in the server thread and nothing it receives can reach the loop except a valid `Frame`.
+Malformed or out-of-order messages are rejected and counted by reason, never raised
+(`bwm.deploy.messages` validates them): parsing runs in the server thread and nothing it
+receives can reach the loop except a valid `Frame`. `bwm serve` runs the whole server in a
+process of its own (`bwm.deploy.stream_process`).
 Where the server may listen, the token a client must send first, and the rate, size and
 connection limits are in `bwm.deploy.guard`.
 """
@@ -23,29 +25,27 @@ connection limits are in `bwm.deploy.guard`.
 from __future__ import annotations
 
 import collections
-import json
-import math
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple, Protocol, runtime_checkable
-
-import numpy as np
+from typing import Protocol, runtime_checkable
 
 from bwm.deploy.guard import RateLimiter, StreamLimits, check_bind, hello_ok
+from bwm.deploy.messages import Frame, Rejected, parse_message
 from bwm.motion.io import LAFAN_CSV_FPS
-from bwm.motion.motion import UNIT_QUAT_TOLERANCE, Motion
+from bwm.motion.motion import Motion
 
-
-class Frame(NamedTuple):
-    """One reference frame: the pose the command source wants the robot in, 0.02 s apart."""
-
-    root_pos_w: np.ndarray
-    """Root (pelvis) position in the world, metres, (3,)."""
-    root_quat_w: np.ndarray
-    """Root orientation w, x, y, z, unit norm, (4,)."""
-    joint_pos: np.ndarray
-    """Joint angles in the robot's control order, radians, (J,)."""
+__all__ = [
+    "CommandSource",
+    "FileSource",
+    "Frame",
+    "Poll",
+    "Rejected",
+    "SourceStats",
+    "WebSocketSource",
+    "parse_message",
+]
 
 
 @dataclass
@@ -60,6 +60,9 @@ class Poll:
     """The newest requested safety radius, if any."""
     ended: bool = False
     """The source has no more frames and never will (end of file)."""
+    times_s: list[tuple[float, float]] = field(default_factory=list)
+    """(arrived, ready) `time.perf_counter` seconds per frame: its message came in, its frame
+    joined the queue. Empty when the source does not time its frames (file replay)."""
 
 
 @dataclass
@@ -145,80 +148,6 @@ class FileSource:
         """Nothing to release."""
 
 
-class Rejected(ValueError):
-    """A message that is not valid; `reason` is the counter key."""
-
-    def __init__(self, reason: str) -> None:
-        """Remember the reason."""
-        super().__init__(reason)
-        self.reason = reason
-
-
-def _vector(msg: dict, key: str, n: int) -> np.ndarray:
-    value = msg.get(key)
-    if not isinstance(value, list) or len(value) != n:
-        raise Rejected(f"bad_{key}")
-    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value):
-        raise Rejected(f"bad_{key}")
-    arr = np.asarray(value, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        raise Rejected("non_finite")
-    return arr
-
-
-def _r_safe(value: object) -> float:
-    if value == "inf":
-        return math.inf
-    if not isinstance(value, int | float) or isinstance(value, bool):
-        raise Rejected("bad_r_safe")
-    value = float(value)
-    if math.isnan(value) or value < 0:
-        raise Rejected("bad_r_safe")
-    return value
-
-
-def parse_message(text: str | bytes, num_joints: int) -> tuple[str, object]:
-    """Validate one message; returns ("frame", (seq, Frame)), ("switch", None) or ("r_safe", r).
-
-    Messages are JSON objects with a "type":
-      {"type": "frame", "seq": int, "root_pos": [3], "root_quat": [4 wxyz], "joint_pos": [J]}
-      {"type": "switch"}                 a behaviour switch: the filter passes the next step
-      {"type": "r_safe", "value": 2.5}   new safety radius (>= 0, or "inf"), next step on
-      {"type": "hello", ...}             a client's greeting (its token, `bwm.deploy.guard`)
-
-    Returns ("hello", None) for a greeting, which the caller ignores.
-
-    Raises:
-        Rejected: With a short reason ("binary", "json", "not_object", "type", "seq",
-            "bad_root_pos", "bad_root_quat", "bad_joint_pos", "non_finite", "quat_norm",
-            "bad_r_safe").
-    """
-    if isinstance(text, bytes):
-        raise Rejected("binary")
-    try:
-        msg = json.loads(text)
-    except (ValueError, RecursionError):
-        raise Rejected("json") from None
-    if not isinstance(msg, dict):
-        raise Rejected("not_object")
-    kind = msg.get("type")
-    if kind in ("switch", "hello"):
-        return kind, None
-    if kind == "r_safe":
-        return "r_safe", _r_safe(msg.get("value"))
-    if kind != "frame":
-        raise Rejected("type")
-    seq = msg.get("seq")
-    if not isinstance(seq, int) or isinstance(seq, bool):
-        raise Rejected("seq")
-    pos, quat = _vector(msg, "root_pos", 3), _vector(msg, "root_quat", 4)
-    joints = _vector(msg, "joint_pos", num_joints)
-    norm = float(np.linalg.norm(quat))
-    if abs(norm - 1.0) > UNIT_QUAT_TOLERANCE:
-        raise Rejected("quat_norm")
-    return "frame", (seq, Frame(pos, quat / norm, joints))
-
-
 class WebSocketSource:
     """A WebSocket server receiving frames and control messages (`parse_message` format).
 
@@ -261,6 +190,10 @@ class WebSocketSource:
         self.stats = SourceStats()
         self._lock = threading.Lock()
         self._queue: collections.deque = collections.deque(maxlen=self.limits.max_queued_messages)
+        self.arrived = threading.Event()
+        """Set whenever a valid message joins the queue (a forwarding thread waits on it)."""
+        self.polled_arrivals: list[tuple[float, float, float]] = []
+        """(arrived, ready, polled) perf_counter times of the frames the last `poll` returned."""
         self._last_seq: int | None = None
         self._open: list = []
         self._active = None
@@ -282,9 +215,16 @@ class WebSocketSource:
         """ws://host:port of the server."""
         return f"ws://{self.host}:{self.port}"
 
-    def _drop(self, reason: str, count: int = 1) -> None:
+    def drop(self, reason: str, count: int = 1) -> None:
+        """Count `count` dropped messages under `reason`."""
         with self._lock:
             self.stats.rejected[reason] += count
+
+    def stats_copy(self) -> SourceStats:
+        """A consistent copy of the counters (the server thread keeps writing the originals)."""
+        with self._lock:
+            s = self.stats
+            return SourceStats(s.accepted, collections.Counter(s.rejected), s.connections)
 
     def _admit(self, conn) -> bool:
         """Count the connection; refuse it over the limit or without the token.
@@ -300,7 +240,7 @@ class WebSocketSource:
             if not full:
                 self._open.append(conn)
         if full:
-            self._drop("too_many_connections")
+            self.drop("too_many_connections")
             conn.close(1013, "too many connections")
             return False
         if self.token is not None:
@@ -309,14 +249,14 @@ class WebSocketSource:
             except (TimeoutError, WebSocketException, OSError):  # silent, gone, too big
                 first = None
             if not hello_ok(first, self.token):
-                self._drop("auth")
+                self.drop("auth")
                 conn.close(1008, "send {type: hello, token} first")
                 return False
         with self._lock:
             previous, self._active = self._active, conn
             self._last_seq = None  # each connection numbers its own frames
         if previous is not None:
-            self._drop("replaced")
+            self.drop("replaced")
             previous.close(1000, "replaced by a newer connection")
         return True
 
@@ -340,19 +280,20 @@ class WebSocketSource:
                 if conn is not self._active:
                     break
                 if not limiter.allow():  # before parsing: a flood costs almost nothing
-                    self._drop("rate_limited")
+                    self.drop("rate_limited")
                     continue
                 self.receive(text)
         except ConnectionClosed as exc:
             # A client that vanishes mid-message is the stream stopping, which the loop's
             # hold timeout handles; an oversized message is closed by the protocol (1009).
             if exc.sent is not None and exc.sent.code == 1009:
-                self._drop("oversized")
+                self.drop("oversized")
         except (WebSocketException, OSError):
             pass
 
     def receive(self, text: str | bytes) -> None:
         """Validate and queue one message (the server thread calls this; public for tests)."""
+        arrived = time.perf_counter()
         with self._lock:
             try:
                 kind, value = parse_message(text, self.num_joints)
@@ -364,12 +305,21 @@ class WebSocketSource:
             except Rejected as exc:
                 self.stats.rejected[exc.reason] += 1
                 return
-            if kind == "hello":
-                return
+        if kind != "hello":
+            self._enqueue(kind, value, arrived)
+
+    def _enqueue(self, kind: str, value: object, arrived: float) -> None:
+        """Queue a valid message; a full queue drops its oldest.
+
+        A dropped message was counted as accepted when queued, and is also counted as
+        "overflow".
+        """
+        with self._lock:
             if len(self._queue) == self._queue.maxlen:
                 self.stats.rejected["overflow"] += 1
-            self._queue.append((kind, value))
+            self._queue.append((kind, value, arrived, time.perf_counter()))
             self.stats.accepted += 1
+        self.arrived.set()
 
     def poll(self) -> Poll:
         """Drain the queue: frames in order, whether a switch came, the newest R_safe."""
@@ -377,13 +327,16 @@ class WebSocketSource:
         with self._lock:
             items = list(self._queue)
             self._queue.clear()
-        for kind, value in items:
+        for kind, value, arrived, ready in items:
             if kind == "frame":
                 out.frames.append(value)
+                out.times_s.append((arrived, ready))
             elif kind == "switch":
                 out.switch = True
             else:
                 out.r_safe = value
+        now = time.perf_counter()
+        self.polled_arrivals = [(a, r, now) for a, r in out.times_s]
         return out
 
     def close(self) -> None:

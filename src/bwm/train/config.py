@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -174,6 +172,9 @@ class TrainCfg:
     init_from: Path | None = None
     """Checkpoint whose weights initialise a new run (fine-tuning); its network settings
     (policy kind, `model`, `mlp_hidden`) replace this config's, as the weights need them."""
+    init_action_std: float | None = None
+    """With `init_from`: restart the action noise at this std (action units; None keeps the
+    checkpoint's). A distilled student's std fits its imitation error, not exploration."""
     critic_warmup_iterations: int = 0
     """First iterations that train only the critic (value loss; actor, world model and
     learning rate untouched), so a distilled or fine-tuned actor's first policy updates follow
@@ -202,6 +203,10 @@ class TrainCfg:
             raise ValueError("critic_warmup_iterations must be >= 0")
         if self.num_envs < 1 or self.iterations < 0 or self.save_interval < 1:
             raise ValueError("num_envs and save_interval must be >= 1, iterations >= 0")
+        if self.init_action_std is not None and not (
+            math.isfinite(self.init_action_std) and self.init_action_std > 0
+        ):
+            raise ValueError(f"init_action_std must be > 0, got {self.init_action_std}")
         if self.resume is not None and self.init_from is not None:
             raise ValueError("give either resume or init_from, not both")
         if min(self.num_envs, self.phase_num_envs(2)) < self.ppo.num_minibatches:
@@ -277,41 +282,3 @@ def cpu_small() -> TrainCfg:
 
 PRESETS = {"default": TrainCfg, "paper-gpu": paper_gpu, "cpu-small": cpu_small}
 """Named run presets (`bwm train --preset NAME`); every field can still be overridden."""
-
-
-def _from_plain(tp, value):
-    """`value` (plain data: dicts, lists, numbers, strings) as type `tp`."""
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        return from_plain(tp, value)
-    if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        return _from_plain(next(a for a in args if a is not type(None)), value)
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_from_plain(args[0], v) for v in value)
-        return tuple(_from_plain(a, v) for a, v in zip(args, value, strict=True))
-    if tp is Path:
-        return Path(value)
-    if tp is float and isinstance(value, int):
-        return float(value)
-    return value
-
-
-def from_plain(cls, data):
-    """A config dataclass `cls` from `dataclasses.asdict` output (or the dataclass itself).
-
-    Checkpoints store configurations as plain data; this rebuilds them, nested dataclasses,
-    tuples and paths included. Unknown keys are an error (a config from other code).
-    """
-    if isinstance(data, cls):
-        return data
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = set(data) - names
-    if unknown:
-        raise ValueError(f"{cls.__name__} has no fields {sorted(unknown)}")
-    return cls(**{k: _from_plain(hints[k], v) for k, v in data.items() if k in names})
