@@ -132,3 +132,15 @@ def test_a_stream_clock_one_percent_fast_is_followed():
     assert np.mean(periods[-100:]) == pytest.approx(T / 1.01, rel=1e-3)
     free = _simulate(T / 1.01, 0.011, 400, replace(CFG, enabled=False))[0]
     assert np.nanmax(free[-100:]) > 0.015  # without it the lag walks through the whole period
+
+
+def test_a_jittery_ready_time_moves_the_aim_later():
+    # Jitter 1 ms: the aim is 2 + 4 x 1 = 6 ms after the frame; a tick 11 ms after it is
+    # 5 ms late, so the next period is half of that shorter.
+    state = LOCKED._replace(jitter_s=0.001)
+    period, _ = next_period(state, [1.0], 1.011, T, CFG)
+    # The frame came exactly one period after the last: the jitter estimate decays a little.
+    jitter = 0.001 + CFG.jitter_weight * (0.0 - 0.001)
+    assert period == pytest.approx(T - 0.5 * (0.011 - 0.002 - 4.0 * jitter))
+    with pytest.raises(ValueError, match="margin"):
+        PhaseLockCfg(margin_per_jitter=-1.0)

@@ -2,7 +2,8 @@
 
 A 50 Hz loop polling a 50 Hz stream at an arbitrary phase makes each frame wait 0-20 ms
 (uniformly) for the next tick before anything uses it. The loop keeps its 20 ms period but
-slews the tick's phase so that it falls `margin_s` after a frame becomes ready: per tick, the
+slews the tick's phase so that it falls a margin after a frame becomes ready (`margin_s`, plus
+`margin_per_jitter` times the stream's measured jitter): per tick, the
 phase error is measured from the newest frame the poll returned, wrapped into half a period
 either way (a frame that came just after the last tick is best caught by waiting a little
 longer for the next one, not by hurrying through almost a whole period), and a fraction
@@ -34,6 +35,10 @@ class PhaseLockCfg:
     margin_s: float = 0.002
     """Where the tick aims: this long after the newest frame became ready (the hand-over
     from the stream process and the loop's own wake-up take well under a millisecond)."""
+    margin_per_jitter: float = 4.0
+    """The aim moves later by this many times the stream's measured jitter (below): frames
+    readied at varying times (a retargeter's IK) then still land before their tick instead
+    of just after it, which costs them a whole period."""
     gain: float = 0.5
     """Fraction of the phase error corrected per tick (1: all at once, jitter included)."""
     max_slew_s: float = 0.005
@@ -50,7 +55,8 @@ class PhaseLockCfg:
     def __post_init__(self) -> None:
         if not (0 < self.gain <= 1 and 0 < self.jitter_weight <= 1):
             raise ValueError("gain and jitter_weight must be in (0, 1]")
-        if min(self.margin_s, self.max_slew_s, self.max_jitter_s) < 0 or self.min_intervals < 1:
+        bounds = (self.margin_s, self.margin_per_jitter, self.max_slew_s, self.max_jitter_s)
+        if min(bounds) < 0 or self.min_intervals < 1:
             raise ValueError("margin, slew and jitter bounds must be >= 0, min_intervals >= 1")
         if self.max_gap_periods <= 1:
             raise ValueError("max_gap_periods must exceed one period")
@@ -119,6 +125,7 @@ def next_period(
     locked = cfg.enabled and len(ready_s) > 0 and state.intervals >= cfg.min_intervals
     if not locked or state.jitter_s > cfg.max_jitter_s:
         return period_s, state
-    error = phase_error_s(poll_s - ready_s[-1], period_s, cfg.margin_s)
+    margin_s = cfg.margin_s + cfg.margin_per_jitter * state.jitter_s
+    error = phase_error_s(poll_s - ready_s[-1], period_s, margin_s)
     slew = min(max(cfg.gain * error, -cfg.max_slew_s), cfg.max_slew_s)
     return period_s - slew, state
