@@ -138,9 +138,12 @@ def test_a_jittery_ready_time_moves_the_aim_later():
     # Jitter 1 ms: the aim is 2 + 4 x 1 = 6 ms after the frame; a tick 11 ms after it is
     # 5 ms late, so the next period is half of that shorter.
     state = LOCKED._replace(jitter_s=0.001)
-    period, _ = next_period(state, [1.0], 1.011, T, CFG)
+    cfg = replace(CFG, margin_per_jitter=4.0)
+    period, _ = next_period(state, [1.0], 1.011, T, cfg)
     # The frame came exactly one period after the last: the jitter estimate decays a little.
-    jitter = 0.001 + CFG.jitter_weight * (0.0 - 0.001)
+    jitter = 0.001 + cfg.jitter_weight * (0.0 - 0.001)
     assert period == pytest.approx(T - 0.5 * (0.011 - 0.002 - 4.0 * jitter))
+    # Off by default: the aim stays at 2 ms whatever the jitter.
+    assert next_period(state, [1.0], 1.011, T, CFG)[0] == pytest.approx(T - 0.5 * 0.009)
     with pytest.raises(ValueError, match="margin"):
         PhaseLockCfg(margin_per_jitter=-1.0)

@@ -35,10 +35,12 @@ class PhaseLockCfg:
     margin_s: float = 0.002
     """Where the tick aims: this long after the newest frame became ready (the hand-over
     from the stream process and the loop's own wake-up take well under a millisecond)."""
-    margin_per_jitter: float = 4.0
+    margin_per_jitter: float = 0.0
     """The aim moves later by this many times the stream's measured jitter (below): frames
     readied at varying times (a retargeter's IK) then still land before their tick instead
-    of just after it, which costs them a whole period."""
+    of just after it, which costs them a whole period. Off by default: measured at 4.0, it
+    cut the p99 of human frames in one of two runs, and the abuse benchmark was not yet
+    shown to overrun no more with it (docs/retargeting.md)."""
     gain: float = 0.5
     """Fraction of the phase error corrected per tick (1: all at once, jitter included)."""
     max_slew_s: float = 0.005
