@@ -21,6 +21,7 @@ import numpy as np
 
 from bwm.motion.motion import Motion
 from bwm.robots.model import RobotModel, build_spec
+from bwm.synth.ik import motion_from_qpos
 from bwm.synth.traj import swing
 from bwm.terrain import Box
 
@@ -316,13 +317,4 @@ def solve_climb(
             ):
                 break
         qpos[i] = conf.q
-    a = rm.root_qpos_adr
-    return Motion(
-        name=name,
-        fps=fps,
-        root_pos_w=qpos[:, a : a + 3],
-        root_quat_w=qpos[:, a + 3 : a + 7],
-        joint_pos=qpos[:, rm.joint_qpos_adr],
-        joint_names=rm.robot.joint_names,
-        source="bwm.synth",
-    )
+    return motion_from_qpos(name, fps, qpos, rm)

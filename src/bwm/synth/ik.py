@@ -105,6 +105,11 @@ def solve(
             if max(np.linalg.norm(t.compute_error(conf)[:3]) for t in feet) < cfg.foot_tol_m:
                 break
         qpos[i] = conf.q
+    return motion_from_qpos(name, fps, qpos, rm)
+
+
+def motion_from_qpos(name: str, fps: float, qpos: np.ndarray, rm: RobotModel) -> Motion:
+    """A synthetic clip from solved MuJoCo configurations (T, nq) of `rm`'s model."""
     a = rm.root_qpos_adr
     return Motion(
         name=name,
@@ -112,6 +117,6 @@ def solve(
         root_pos_w=qpos[:, a : a + 3],
         root_quat_w=qpos[:, a + 3 : a + 7],
         joint_pos=qpos[:, rm.joint_qpos_adr],
-        joint_names=robot.joint_names,
+        joint_names=rm.robot.joint_names,
         source="bwm.synth",
     )
