@@ -193,6 +193,32 @@ def test_checkpoint_loads_in_eval_deploy_and_train(tmp_path):
         assert torch.equal(p, before) != name.startswith("critic."), name
 
 
+def test_a_half_precision_shipped_student_acts_as_the_float32_one(tmp_path):
+    from bwm.checkpoint import load_checkpoint, load_network
+    from bwm.eval.policy import load_eval_policy
+
+    runner = _runner(_cfg(tmp_path, iterations=1))
+    runner.learn()
+    path = tmp_path / "run" / "latest.pt"
+    full = ship_checkpoint(path, tmp_path / "full.pt")
+    half = ship_checkpoint(path, tmp_path / "half.pt", half=True)
+    assert half.stat().st_size < 0.6 * full.stat().st_size
+    weights, stored = load_checkpoint(full)["policy"], load_checkpoint(half)["policy"]
+    for name, value in stored.items():
+        is_stat = name.rsplit(".", 2)[-2].endswith("normalizer")
+        if is_stat or weights[name].dtype != torch.float32:
+            assert torch.equal(value, weights[name]), name  # statistics keep their precision
+        else:
+            assert value.dtype == torch.float16, name
+            torch.testing.assert_close(value.float(), weights[name], rtol=1e-3, atol=1e-4)
+    assert any(n.endswith("state_normalizer.count") for n in stored)
+    obs = as_observation(ToyEnv(8, seed=1).reset())
+    assert {p.dtype for p in load_network(half)[1].parameters()} == {torch.float32}
+    policy = load_eval_policy(half, 8)
+    expected = load_eval_policy(full, 8).act(obs)[0]
+    torch.testing.assert_close(policy.act(obs)[0], expected, rtol=0, atol=2e-2)
+
+
 def test_fine_tuning_can_restart_the_action_noise(tmp_path):
     from bwm.train.config import TrainCfg
     from bwm.train.run import build_runner

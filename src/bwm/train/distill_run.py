@@ -138,9 +138,24 @@ SHIPPED_KEYS = (
 random streams of the run (a resume needs the full checkpoint)."""
 
 
-def ship_checkpoint(path: Path, out: Path) -> Path:
-    """Write the student of checkpoint `path` to `out` with only `SHIPPED_KEYS`."""
+def ship_checkpoint(path: Path, out: Path, half: bool = False) -> Path:
+    """Write the student of checkpoint `path` to `out` with only `SHIPPED_KEYS`.
+
+    With `half`, the learned float32 weights are stored as float16 (loading copies them back
+    into float32 modules); the normalizers' running statistics keep their precision (a count
+    of samples overflows float16).
+    """
     from bwm.checkpoint import save_checkpoint
 
     ck = load_checkpoint(path)
-    return save_checkpoint(out, {k: ck[k] for k in SHIPPED_KEYS if k in ck})
+    shipped = {k: ck[k] for k in SHIPPED_KEYS if k in ck}
+    if half:
+        shipped["policy"] = {k: _half(k, v) for k, v in shipped["policy"].items()}
+    return save_checkpoint(out, shipped)
+
+
+def _half(name: str, value: torch.Tensor) -> torch.Tensor:
+    module = name.rsplit(".", 2)[-2] if "." in name else ""
+    if value.dtype != torch.float32 or module.endswith("normalizer"):
+        return value
+    return value.to(torch.float16)
