@@ -11,10 +11,12 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 from bwm.controller import Controller
 from bwm.deploy.loop import LiveLoop, LoopCfg, LoopMode
 from bwm.deploy.sources import WebSocketSource
+from bwm.deploy.tick import TickCfg, TickMode
 
 SENDER = textwrap.dedent(
     """
@@ -74,10 +76,11 @@ def _runs(mask: np.ndarray, value) -> list[tuple[int, int]]:
     return out
 
 
-def test_second_process_frames_garbage_pause_switch(small_model, plant, g1, one_thread):
+@pytest.mark.parametrize("tick", [TickMode.ARRIVAL, TickMode.PHASE])
+def test_second_process_frames_garbage_pause_switch(tick, small_model, plant, g1, one_thread):
     src = WebSocketSource(g1.num_joints, port=0)
     plant.set_pose(plant.stand_qpos())
-    cfg = LoopCfg(max_duration_s=7.5)
+    cfg = LoopCfg(max_duration_s=7.5, tick=TickCfg(mode=tick))
     loop = LiveLoop(Controller(small_model, 3.0), src, plant, cfg)
     joints = ",".join(f"{x:.4f}" for x in g1.default_joint_pos_rad)
     args = [sys.executable, "-c", SENDER, src.url, joints, str(g1.default_root_height_m)]
@@ -90,17 +93,24 @@ def test_second_process_frames_garbage_pause_switch(small_model, plant, g1, one_
     print(report.text())
     log, n = loop.log, loop.log.count
     mode, passed = log.mode[:n], log.passed_through[:n]
-    # It kept its rate: every step starts on its tick (the phase lock moves ticks, so they are
-    # summed from the logged periods), an overrun skips the ticks it missed instead of bursting
-    # through them, so the steps' periods plus the skipped ticks fill the run. The overrun
-    # bound is loose because a shared CI core preempts; benchmarks measure, tests don't.
+    # It kept its rate: every step starts on its tick (ticks move with the stream, so they are
+    # summed from the logged periods), an overrun skips the ticks it missed (phase lock) or
+    # moves the next step to its end (arrival ticks) instead of bursting through them, so the
+    # steps' periods plus the skipped ticks fill the run. The overrun bound is loose because a
+    # shared CI core preempts; benchmarks measure, tests don't.
+    assert report.tick == tick.value
     ticks_s = log.period_s[: n - 1].sum() + report.skipped_ticks * cfg.period_s
     assert abs(ticks_s - 7.5) <= 2 * cfg.period_s, report.text()
     assert report.overruns_after_warmup <= 0.1 * n, report.text()
-    # The tick follows the sender's phase, each period within the lock's bounds (15-25 ms).
-    lock, periods = cfg.phase_lock, log.period_s[:n]
-    assert periods.min() >= cfg.period_s - lock.max_slew_s - 1e-12
-    assert periods.max() <= cfg.period_s + lock.max_slew_s + 1e-12
+    # The tick follows the sender, each period within its bounds (15-25 ms); with arrival
+    # ticks, a period after an overrun is longer (the next step waited for its end).
+    periods, late = log.period_s[: n - 1], log.overrun[: n - 1]
+    if tick is TickMode.PHASE:
+        lo, hi = cfg.period_s - cfg.phase_lock.max_slew_s, cfg.period_s + cfg.phase_lock.max_slew_s
+    else:
+        lo, hi = cfg.tick.min_period_s, cfg.tick.max_period_s
+        periods = periods[~late]
+    assert periods.min() >= lo - 1e-12 and periods.max() <= hi + 1e-12
     # Garbage rejected and counted by reason, nothing else lost.
     assert src.stats.rejected == GARBAGE
     assert src.stats.accepted == 100 + 25 + 40 + 1 + 40 + 1 + 25

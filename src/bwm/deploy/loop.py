@@ -3,11 +3,14 @@
 One step, in the strict order of paper 3.4: read the command source, build c_t and s_t, run
 `bwm.controller.Controller.step` (E, filter against G_{t-1}, Transformer and heads), turn the
 action into PD targets, step 200 Hz physics four times. Every stage is timed; a step that ends
-after the next tick is an overrun, and the loop then skips to the next free tick instead of
-bursting to catch up. It sleeps to hold the rate, it never free-runs (unless `Pacing.FREE_RUN`
-is asked for, for offline recording). Against a stream whose frames are timed, the tick's
-phase follows their arrivals (`bwm.deploy.phase`: 20 ms on average, each period within
-15-25 ms), so a frame waits about 2 ms for the step that uses it instead of 0-20 ms.
+too late (after the next tick of a clock, or a control period after it was due with arrival
+ticks) is an overrun, and the loop goes on from there instead of bursting to catch up. It sleeps to hold the rate, it never free-runs (unless `Pacing.FREE_RUN`
+is asked for, for offline recording). Against a stream (`LoopCfg.tick`, `bwm.deploy.tick`),
+by default it steps when a new frame is ready, no sooner than 15 ms and no later than 25 ms
+after the previous step (20 ms without a stream), so a frame waits for the step that uses it
+only for the hand-over instead of 0-20 ms; the other choices are a 20 ms clock whose phase
+is slewed towards the stream's (`bwm.deploy.phase`) and the fixed 20 ms clock, which file
+replay always uses.
 
 Modes (`LoopMode`): IDLE until the first look-ahead's worth of frames has arrived; RUNNING the
 policy; HOLD, a passive PD hold of the default stand when the stream stops for
@@ -37,6 +40,7 @@ from bwm.controller import Controller, InvalidateReason
 from bwm.deploy.phase import PhaseLockCfg, PhaseState, next_period
 from bwm.deploy.plant import Plant
 from bwm.deploy.sources import CommandSource
+from bwm.deploy.tick import FrameSignal, TickCfg, TickMode, wait_until_due
 from bwm.deploy.timing import STAGES, LoopReport, StageClock, StepLog, timing_table
 from bwm.deploy.window import FrameBuffer, WindowBuilder, WindowCfg
 
@@ -83,8 +87,12 @@ class LoopCfg:
     """Steps kept in the per-step log (21 min at 50 Hz)."""
     resync_slack_frames: int = 10
     """A stream running ahead by more than look-ahead + this is jumped forward."""
+    tick: TickCfg = field(default_factory=TickCfg)
+    """When the loop steps against a streamed command (`bwm.deploy.tick`): on a new frame's
+    arrival (the default), on the phase-locked clock or on the fixed clock."""
     phase_lock: PhaseLockCfg = field(default_factory=PhaseLockCfg)
-    """Slewing of the tick's phase towards a streamed command's (`bwm.deploy.phase`)."""
+    """Slewing of the tick's phase towards a streamed command's (`bwm.deploy.phase`), with
+    `tick.mode` phase."""
     min_lead_frames: int = 5
     """The reference waits (repeats its frame) rather than come closer than this to the newest
     frame (capped at the look-ahead): after a stall shorter than the hold timeout at most
@@ -95,6 +103,8 @@ class LoopCfg:
             raise ValueError(f"bad loop config: {self}")
         if self.resync_slack_frames < 0 or self.min_lead_frames < 0:
             raise ValueError(f"bad loop config: {self}")
+        if not self.tick.min_period_s <= self.period_s <= self.tick.max_period_s:
+            raise ValueError(f"the control period must lie within the tick's bounds: {self}")
 
     @property
     def period_s(self) -> float:
@@ -161,6 +171,13 @@ class LiveLoop:
         self._poll_s = 0.0
         self._stop = threading.Event()
         self._t0 = time.perf_counter()
+        self._signal = source if isinstance(source, FrameSignal) else None
+        modes = {TickMode.PHASE} if self._signal is not None else set()
+        if self._signal is not None and self.cfg.pacing is Pacing.REALTIME:
+            modes.add(TickMode.ARRIVAL)
+        self.tick_mode = self.cfg.tick.mode if self.cfg.tick.mode in modes else TickMode.CLOCK
+        """The tick used: a source that does not stream (file replay) runs on the fixed clock,
+        and arrival ticks need real time (free running has nothing to wait for)."""
 
     # Control from other threads ----------------------------------------------------------
     def request_r_safe(self, value: float) -> None:
@@ -334,24 +351,56 @@ class LiveLoop:
             end = time.perf_counter()
             self.log.compute_s[row] = end - start
             self.log.wake_late_s[row] = max(0.0, start - tick)
-            next_s, self._phase = next_period(
-                self._phase, self._ready_s, self._poll_s, period, cfg.phase_lock
-            )
-            self.log.period_s[row] = next_s
-            late = cfg.pacing is Pacing.REALTIME and end > tick + next_s
-            self.log.overrun[row] = late
-            if late and self.log.count > cfg.warmup_steps:
-                self.overruns += 1
-            tick += next_s
-            if cfg.pacing is Pacing.REALTIME:
-                if late:
-                    skip = math.floor((end - tick) / period + 1.0)
-                    tick += period * skip
-                    self.skipped_ticks += skip
-                time.sleep(max(0.0, tick - time.perf_counter()))
+            if self.tick_mode is TickMode.ARRIVAL:
+                tick = self._arrival_tick(row, tick, end, period)
+            else:
+                tick = self._clock_tick(row, tick, end, period)
         if self.mode is not LoopMode.STOPPED:
             self.mode = LoopMode.STOPPED
         return self.report(time.perf_counter() - self._t0)
+
+    def _count_overrun(self, row: int, late: bool) -> None:
+        self.log.overrun[row] = late
+        if late and self.log.count > self.cfg.warmup_steps:
+            self.overruns += 1
+
+    def _clock_tick(self, row: int, tick: float, end: float, period: float) -> float:
+        """The fixed or phase-locked clock: sleep to the next tick; returns its time.
+
+        An overrun is a step that ends after the next tick; the ticks it missed are skipped.
+        """
+        next_s = period
+        if self.tick_mode is TickMode.PHASE:
+            next_s, self._phase = next_period(
+                self._phase, self._ready_s, self._poll_s, period, self.cfg.phase_lock
+            )
+        self.log.period_s[row] = next_s
+        late = self.cfg.pacing is Pacing.REALTIME and end > tick + next_s
+        self._count_overrun(row, late)
+        tick += next_s
+        if self.cfg.pacing is Pacing.REALTIME:
+            if late:
+                skip = math.floor((end - tick) / period + 1.0)
+                tick += period * skip
+                self.skipped_ticks += skip
+            time.sleep(max(0.0, tick - time.perf_counter()))
+        return tick
+
+    def _arrival_tick(self, row: int, due: float, end: float, period: float) -> float:
+        """Wait until the next step is due on a frame's arrival (`bwm.deploy.tick`).
+
+        An overrun is a step that ends more than a control period after it was due (the next
+        frame of a 50 Hz stream then waits for it); the next step is then due no sooner than
+        its end. There is no grid of ticks to skip: the wait shows in the logged period.
+        """
+        late = end > due + period
+        self._count_overrun(row, late)
+        assert self._signal is not None  # arrival ticks only with a streaming source
+        next_due = wait_until_due(
+            self._signal, due, bool(self._ready_s), period, self.cfg.tick, end if late else None
+        )
+        self.log.period_s[row] = next_due - due
+        return next_due
 
     def report(self, elapsed_s: float) -> LoopReport:
         """Summary of the steps so far (`elapsed_s`: wall time they took)."""
@@ -369,6 +418,7 @@ class LiveLoop:
             switches=self.switches,
             rejected=dict(self.source.stats.rejected),
             stop_reason=self.stop_reason or "stopped",
+            tick=self.tick_mode.value,
             timings=timing_table(self.log, skip, running),
         )
 

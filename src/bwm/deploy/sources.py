@@ -1,7 +1,9 @@
 """Command sources: where the live loop's reference frames come from (paper 3.1).
 
 One interface, `CommandSource`: the loop calls `poll()` once per control step and gets every
-frame and control message that arrived since the last call. Two implementations:
+frame and control message that arrived since the last call. A streaming source also has
+`wait_frame(timeout_s)` (`bwm.deploy.tick.FrameSignal`), which the loop's arrival ticks wait
+on between steps. Two implementations:
 
 - `FileSource`: replay of any motion file `bwm.motion.io.read_motion` accepts, streamed at the
   control rate. It can see ahead, so its first poll delivers the look-ahead frames at once.
@@ -190,6 +192,8 @@ class WebSocketSource:
         self.stats = SourceStats()
         self._lock = threading.Lock()
         self._queue: collections.deque = collections.deque(maxlen=self.limits.max_queued_messages)
+        self._frame_queued = threading.Condition(self._lock)
+        """Notified whenever a frame joins the queue (`wait_frame` waits on it)."""
         self.arrived = threading.Event()
         """Set whenever a valid message joins the queue (a forwarding thread waits on it)."""
         self.polled_arrivals: list[tuple[float, float, float]] = []
@@ -319,7 +323,26 @@ class WebSocketSource:
                 self.stats.rejected["overflow"] += 1
             self._queue.append((kind, value, arrived, time.perf_counter()))
             self.stats.accepted += 1
+            if kind == "frame":
+                self._frame_queued.notify_all()
         self.arrived.set()
+
+    def _first_frame_ready(self) -> float | None:
+        """Ready time of the oldest queued frame (None: none); call with the lock held."""
+        return next((ready for kind, _, _, ready in self._queue if kind == "frame"), None)
+
+    def wait_frame(self, timeout_s: float) -> float | None:
+        """Wait up to `timeout_s` for a frame that the next `poll` returns (arrival ticks).
+
+        Returns:
+            When the oldest such frame joined the queue (`time.perf_counter`), or None if none
+            came in time.
+        """
+        with self._lock:
+            if (ready := self._first_frame_ready()) is None and timeout_s > 0:
+                self._frame_queued.wait(timeout_s)
+                ready = self._first_frame_ready()
+        return ready
 
     def poll(self) -> Poll:
         """Drain the queue: frames in order, whether a switch came, the newest R_safe."""

@@ -13,7 +13,10 @@ wants (an old pose is worth nothing once a newer one is there).
 
 The loop's `poll` takes at most `max_batches` batches with non-blocking reads: its work per
 tick is bounded whatever arrives on the socket, and a flood of garbage costs the loop's
-interpreter nothing (it is parsed, rate limited and counted in the other process's).
+interpreter nothing (it is parsed, rate limited and counted in the other process's). Between
+steps, arrival ticks (`bwm.deploy.tick`) call `wait_frame`, which sleeps on the queue's pipe
+until a batch comes and keeps it for the next `poll`; batches without frames (counters,
+controls) are merged and the wait goes on, so only a frame ends it early.
 Counters are copies, sent with each batch: `stats` is at most `flush_s` behind, and exact
 after `close()`.
 """
@@ -125,6 +128,7 @@ class ProcessSource:
         self.stats = SourceStats()
         self.polled_arrivals: list[tuple[float, float, float]] = []
         """(arrived, ready, polled) perf_counter times of the frames the last `poll` returned."""
+        self._held, self._held_batches = Poll(), 0  # what `wait_frame` took, for `poll`
         if info["human"]:
             self.latest_human_w: np.ndarray | None = None
             """Scaled keypoints of the newest human frame, (K, 3) (for the viewer)."""
@@ -139,10 +143,35 @@ class ProcessSource:
         """The stream process is running (False after a crash, or after `close`)."""
         return self._worker.alive
 
+    def wait_frame(self, timeout_s: float) -> float | None:
+        """Wait up to `timeout_s` for a frame that the next `poll` returns (arrival ticks).
+
+        Batches that come meanwhile are kept for that `poll` (merged: one without a frame
+        carries only counters or controls, and the wait goes on).
+
+        Returns:
+            When the oldest such frame joined the stream process's queue
+            (`time.perf_counter`, one clock for all processes), or None if none came in time.
+        """
+        deadline = time.perf_counter() + timeout_s
+        while not self._held.frames:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return None
+            try:
+                batch = self._worker.get(left)
+            except queue.Empty:
+                return None
+            if batch is not None:
+                self._merge(self._held, batch)
+                self._held_batches += 1
+        return self._held.times_s[0][1]
+
     def poll(self) -> Poll:
-        """At most `max_batches` batches, merged; never blocks."""
-        out = Poll()
-        for _ in range(self.max_batches):
+        """What `wait_frame` kept, then batches up to `max_batches` in all, merged; never blocks."""
+        out, self._held = self._held, Poll()
+        taken, self._held_batches = self._held_batches, 0
+        for _ in range(max(0, self.max_batches - taken)):
             try:
                 batch = self._worker.get_nowait()
             except queue.Empty:

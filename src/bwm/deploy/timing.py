@@ -63,9 +63,13 @@ class StepLog:
         self.stage_s = np.zeros((capacity, len(STAGES)))
         self.compute_s = np.zeros(capacity)
         self.wake_late_s = np.zeros(capacity)
+        """How long after it was due the step began."""
         self.period_s = np.zeros(capacity)
-        """Time from this step's tick to the next one (the phase lock varies it)."""
+        """Time from when this step was due to when the next one was (the phase lock and
+        arrival ticks vary it; with a clock, ticks skipped after an overrun are not in it)."""
         self.overrun = np.zeros(capacity, dtype=bool)
+        """The step ended after the next tick (clocks), or more than a control period after it
+        was due (arrival ticks, whose next tick is not known when the step ends)."""
         self.mode = np.zeros(capacity, dtype=np.int8)
         self.fired = np.zeros(capacity, dtype=bool)
         self.passed_through = np.zeros(capacity, dtype=bool)
@@ -123,18 +127,22 @@ class LoopReport:
     running_steps: int
     overruns_after_warmup: int
     skipped_ticks: int
-    """Ticks of the 50 Hz grid left out after overruns (steps + skipped = elapsed ticks)."""
+    """Ticks of the 50 Hz grid left out after overruns (steps + skipped = elapsed ticks); 0
+    with arrival ticks, which have no grid (the wait after an overrun is in `period_s`)."""
     achieved_hz: float
     hold_events: int
     switches: int
     rejected: dict
     stop_reason: str
     timings: str
+    tick: str = "clock"
+    """The tick used (`bwm.deploy.tick.TickMode` value)."""
 
     def text(self) -> str:
         """Human-readable summary with the p50 / p99 timing table."""
         return (
-            f"steps {self.steps} (policy {self.running_steps}) at {self.achieved_hz:.2f} Hz, "
+            f"steps {self.steps} (policy {self.running_steps}) at {self.achieved_hz:.2f} Hz "
+            f"({self.tick} tick), "
             f"overruns after warm-up {self.overruns_after_warmup} "
             f"(ticks skipped {self.skipped_ticks}), holds {self.hold_events}, "
             f"switches {self.switches}, rejected {self.rejected or 0}, "

@@ -2,8 +2,9 @@
 
 The live loop keeps work that can arrive at any rate (a network stream, its parsing, IK) out of
 its own interpreter, whose lock it needs every 20 ms: such work runs in a worker process. The
-parent writes to the worker's bounded `inbox` and reads its `outbox` without ever blocking
-(`get_nowait`), so the loop's side of the exchange costs one pipe read, whatever the worker
+parent writes to the worker's bounded `inbox` and reads its `outbox` without blocking
+(`get_nowait`), or waiting with a timeout (`get`: the loop's arrival ticks wait for the next
+frame this way), so the loop's side of the exchange costs one pipe read, whatever the worker
 does.
 
 Protocol: the worker's `main(*args, inbox, outbox, ready)` builds what it needs and calls
@@ -76,6 +77,13 @@ class Worker:
     def get_nowait(self) -> Any:
         """The worker's next message; raises `queue.Empty` at once when there is none."""
         return self.outbox.get_nowait()
+
+    def get(self, timeout_s: float) -> Any:
+        """The worker's next message, waiting up to `timeout_s` for it.
+
+        The wait sleeps on the queue's pipe; raises `queue.Empty` when nothing came in time.
+        """
+        return self.outbox.get(timeout=timeout_s)
 
     def close(self, timeout_s: float = 10.0) -> list:
         """Ask the worker to stop; returns what it sent until it stopped (killed if it hangs)."""
