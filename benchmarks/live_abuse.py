@@ -11,13 +11,16 @@ untrained weights (timing does not depend on them), one torch thread. The server
 loop's process (`--stream-in thread`, for comparison).
 
 Prints, per run: overruns after warm-up, holds, the step's p50 / p99 and its read_command
-stage's (the loop's share of the stream), the periods the phase lock used, the drops by
+stage's (the loop's share of the stream), the periods between due times the tick used
+(`--tick`: arrival ticks, the phase-locked or the fixed clock) and how many were under the
+minimum period (none may be: a flood must not make the loop step faster), the drops by
 reason, whether every message the client sent was counted (accepted + dropped = sent; an
 "overflow" drop is a frame accepted, then displaced by newer ones, so it is not added), and
 whether the stream process was still alive at the end. Asserts nothing about timing. Loopback
 only; every phase is bounded in time.
 
     .venv/bin/python benchmarks/live_abuse.py [--duration-s 60] [--repeats 2] [--clip NAME]
+        [--tick arrival|phase|clock] [--stream-in process|thread]
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from bwm.deploy.loop import LiveLoop, LoopCfg
 from bwm.deploy.plant import SimPlant
 from bwm.deploy.sources import WebSocketSource
 from bwm.deploy.stream_process import ProcessSource, websocket_source
+from bwm.deploy.tick import TickCfg, TickMode
 from bwm.deploy.timing import STAGES
 from bwm.model import BehaviorWorldModel, ModelCfg
 from bwm.motion.io import read_motion
@@ -130,6 +134,9 @@ class Args:
     """Where the server runs (`bwm serve --stream-in`)."""
     repeats: int = 1
     """Clean and abuse runs, alternating, this many times each."""
+    tick: Literal["arrival", "phase", "clock"] = "arrival"
+    """When the loop steps (`bwm serve --tick`): on a new frame's arrival, on the phase-locked
+    clock, or on the fixed clock."""
 
 
 def _clip_file(args: Args, folder: Path) -> Path:
@@ -152,7 +159,8 @@ def run(args: Args, clip: Path, abuse: bool) -> dict:
         source = ProcessSource(websocket_source(robot.num_joints, port=0, token=TOKEN))
     else:
         source = WebSocketSource(robot.num_joints, port=0, token=TOKEN)
-    loop = LiveLoop(controller, source, plant, LoopCfg(max_duration_s=args.duration_s + 3.0))
+    cfg = LoopCfg(max_duration_s=args.duration_s + 3.0, tick=TickCfg(mode=TickMode(args.tick)))
+    loop = LiveLoop(controller, source, plant, cfg)
     argv = [source.url, TOKEN, str(clip), str(args.duration_s), "1" if abuse else "0"]
     argv += [str(args.flood_hz), str(args.flood_s)]
     client = subprocess.Popen(
@@ -168,7 +176,7 @@ def run(args: Args, clip: Path, abuse: bool) -> dict:
     skip, n = loop.cfg.warmup_steps, loop.log.count
     step_s = loop.log.compute_s[skip:n]
     read_s = loop.log.stage_s[skip:n, STAGES.index("read_command")]
-    period_ms = 1e3 * loop.log.period_s[skip:n]
+    period_ms = 1e3 * loop.log.period_s[skip : n - 1]
     sent = json.loads(out.strip().splitlines()[-1]) if client.returncode == 0 else {}
     rejected = dict(source.stats.rejected)
     not_added = (*CONNECTION_REASONS, "overflow")
@@ -177,6 +185,7 @@ def run(args: Args, clip: Path, abuse: bool) -> dict:
         "read_p50_ms": 1e3 * float(np.percentile(read_s, 50)),
         "read_p99_ms": 1e3 * float(np.percentile(read_s, 99)),
         "period_ms": (float(period_ms.min()), float(period_ms.max())),
+        "too_close": int((period_ms < 1e3 * cfg.tick.min_period_s - 1e-6).sum()),
         "alive": alive,
         "overruns": report.overruns_after_warmup,
         "holds": report.hold_events,
@@ -199,7 +208,8 @@ def _print(name: str, r: dict) -> None:
     lo, hi = r["period_ms"]
     print(
         f"       read_command p50 {r['read_p50_ms']:.3f} ms, p99 {r['read_p99_ms']:.3f} ms; "
-        f"periods {lo:.2f}-{hi:.2f} ms; stream process alive at the end: {r['alive']}"
+        f"periods {lo:.2f}-{hi:.2f} ms ({r['too_close']} under the minimum); stream process "
+        f"alive at the end: {r['alive']}"
     )
     print(f"       sent {r['sent']}")
     print(f"       dropped by reason {dict(sorted(r['rejected'].items()))}")
@@ -215,7 +225,7 @@ def main(args: Args) -> None:
         after = os.getloadavg()
     print(
         f"clip {args.clip}, {args.duration_s:g} s per run, torch threads {args.threads}, "
-        f"stream in {args.stream_in}"
+        f"stream in {args.stream_in}, {args.tick} tick"
     )
     print(f"load average before {before[0]:.2f} / after {after[0]:.2f} on {os.cpu_count()} cores")
     for clean, abused in pairs:

@@ -14,13 +14,14 @@
   client streaming the capture at 50 Hz over the WebSocket; milliseconds from a frame's
   arrival to the end of the first control step that has it in the reference window
   (retargeting, queueing until the loop polls, the step), for human frames and, as the
-  baseline, the robot frames they retarget to, each with the tick phase-locked to the stream
-  and free-running;
+  baseline, the robot frames they retarget to, for each tick mode of `--tick` (arrival ticks,
+  the phase-locked clock, the fixed clock; `bwm.deploy.tick`);
 - `--picture PNG`: both retargets side by side at a few instants (MuJoCo offscreen render),
   the scaled human keypoints drawn as dots on ours.
 
 Usage: python benchmarks/retarget.py --human sub3_largebox_003.pt --height-m 1.941
        [--reference ~/.cache/bwm/samples/raw/sub3_largebox_003_mj.npz] [--picture out.png]
+       [--serve-s 30] [--tick arrival phase clock] [--serve-only]
 """
 
 from __future__ import annotations
@@ -125,7 +126,11 @@ def _at_50hz(human) -> np.ndarray:
     return np.stack(cols, axis=1).reshape(len(t_out), *kp.shape[1:])
 
 
-def serve_latency(human, height_m: float, seconds: float) -> dict:
+TICKS = ("arrival", "phase", "clock")
+"""Tick modes the serve latency runs compare (`bwm.deploy.tick.TickMode` values)."""
+
+
+def serve_latency(human, height_m: float, seconds: float, ticks=TICKS) -> dict:
     """`bwm serve --source human` in-process, streamed the capture as human frames and, as the
     baseline, as the robot frames it retargets to: milliseconds from a frame's arrival to the
     end of the control step that first has it in the reference window."""
@@ -153,12 +158,11 @@ def serve_latency(human, height_m: float, seconds: float) -> dict:
         robot_msgs.append({"type": "frame", "seq": i, "root_pos": q[:3].tolist(),
                            "root_quat": q[3:7].tolist(),
                            "joint_pos": q[rm.joint_qpos_adr].tolist()})  # fmt: skip
-    return {
-        "human frames, phase-locked": _serve_run(robot, height_m, human_msgs, seconds, True),
-        "robot frames, phase-locked": _serve_run(robot, height_m, robot_msgs, seconds, True),
-        "human frames, free-running": _serve_run(robot, height_m, human_msgs, seconds, False),
-        "robot frames, free-running": _serve_run(robot, height_m, robot_msgs, seconds, False),
-    }
+    runs = {}
+    for tick in ticks:
+        for kind, msgs in (("human", human_msgs), ("robot", robot_msgs)):
+            runs[f"{kind} frames, {tick} tick"] = _serve_run(robot, height_m, msgs, seconds, tick)
+    return runs
 
 
 def _ping_pong(frames: np.ndarray, n: int) -> np.ndarray:
@@ -186,10 +190,7 @@ CLIENT_HZ = 50.25
 its phase against the tick sweeps the whole 20 ms every 4 s, so a run sees every phase."""
 
 
-def _serve_run(
-    robot, height_m: float, messages: list[dict], seconds: float, phase_lock: bool
-) -> dict:
-    import dataclasses
+def _serve_run(robot, height_m: float, messages: list[dict], seconds: float, tick: str) -> dict:
     import json
     import subprocess
     import sys
@@ -199,9 +200,9 @@ def _serve_run(
     from bwm.controller import Controller
     from bwm.deploy.human_source import LatencyProbe
     from bwm.deploy.loop import LiveLoop, LoopCfg
-    from bwm.deploy.phase import PhaseLockCfg
     from bwm.deploy.plant import SimPlant
     from bwm.deploy.stream_process import ProcessSource, human_source
+    from bwm.deploy.tick import TickCfg, TickMode
     from bwm.model import BehaviorWorldModel
     from bwm.model.config import bwm_cpu_small
 
@@ -211,9 +212,9 @@ def _serve_run(
     plant.set_pose(plant.stand_qpos())
     source = ProcessSource(human_source(robot.name, human_height_m=height_m, port=0))
     probe = LatencyProbe(source)
-    lock = dataclasses.replace(PhaseLockCfg(), enabled=phase_lock)
-    cfg = LoopCfg(max_duration_s=seconds, phase_lock=lock)
+    cfg = LoopCfg(max_duration_s=seconds, tick=TickCfg(mode=TickMode(tick)))
     loop = LiveLoop(Controller(model, 3.0), source, plant, cfg, [probe])
+    assert loop.tick_mode.value == tick
 
     with tempfile.TemporaryDirectory() as tmp:
         lines = Path(tmp) / "messages.jsonl"
@@ -305,6 +306,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--core", type=int, default=0, help="CPU core to pin to")
     ap.add_argument("--serve-s", type=float, default=8.0, help="serve latency run (0: skip)")
+    ap.add_argument("--tick", nargs="+", choices=TICKS, default=list(TICKS),
+                    help="tick modes of the serve latency runs")  # fmt: skip
+    ap.add_argument("--serve-only", action="store_true", help="skip speed and throughput")
     args = ap.parse_args()
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") else None
     if cores is not None:
@@ -315,52 +319,12 @@ def main() -> None:
         ap.error("the capture stores no height: pass --height-m")
     print(f"load average {os.getloadavg()[0]:.2f}, pinned to core {args.core}, 1 BLAS thread")
     with threadpool_limits(1):
-        s = speed(human, height, args.repeats)
-        print(markdown_table(
-            ["frames", "wall p50 (ms)", "wall p99 (ms)", "CPU p50 (ms)", "CPU p99 (ms)",
-             "first frame (ms)"],
-            [[s["frames"], f"{s['wall_p50_ms']:.2f}", f"{s['wall_p99_ms']:.2f}",
-              f"{s['cpu_p50_ms']:.2f}", f"{s['cpu_p99_ms']:.2f}", f"{s['first_frame_ms']:.0f}"]],
-        ))  # fmt: skip
-        th = throughput(args.human, human, height)
-        print(markdown_table(
-            ["frames", "retargeter (frames/s/worker)", "file pipeline (frames/s/worker)"],
-            [[th["frames"], f"{th['retarget_fps']:.0f}", f"{th['file_fps']:.0f}"]],
-        ))  # fmt: skip
+        if not args.serve_only:
+            _speed_and_throughput(args, human, height)
         if args.serve_s > 0:
             if cores is not None:  # the loop, the stream's thread and the client: all cores
                 os.sched_setaffinity(0, cores)
-            lat = serve_latency(human, height, args.serve_s)
-            header = [
-                "stream",
-                "frames",
-                "to queued p50 / p99 (ms)",
-                "to polled p50 / p99 (ms)",
-                "to step end p50 (ms)",
-                "p99 (ms)",
-                "periods (ms)",
-                "rejected",
-                "loop overruns",
-            ]
-            rows = [
-                [
-                    kind,
-                    r["frames"],
-                    f"{r['queued_p50_ms']:.1f} / {r['queued_p99_ms']:.1f}",
-                    f"{r['polled_p50_ms']:.1f} / {r['polled_p99_ms']:.1f}",
-                    f"{r['p50_ms']:.1f}",
-                    f"{r['p99_ms']:.1f}",
-                    r["periods_ms"],
-                    r["rejected"] or "none",
-                    r["overruns"],
-                ]
-                for kind, r in lat.items()
-            ]
-            print(markdown_table(header, rows))  # fmt: skip
-            for how in ("phase-locked", "free-running"):
-                human, robot_ = lat[f"human frames, {how}"], lat[f"robot frames, {how}"]
-                ratio = human["p50_ms"] / robot_["p50_ms"]
-                print(f"human / robot frames, {how}, p50: {ratio:.2f}")
+            _print_serve(serve_latency(human, height, args.serve_s, args.tick), args.tick)
         if args.reference is not None:
             ours, ref, rows, link_rows = quality(human, height, args.reference)
             print(markdown_table(["measure", "bwm (causal)", "reference"], rows))
@@ -368,6 +332,53 @@ def main() -> None:
             if args.picture is not None:
                 picture(ours, ref, human, height, args.picture)
                 print(f"wrote {args.picture}")
+
+
+def _speed_and_throughput(args, human, height: float) -> None:
+    s = speed(human, height, args.repeats)
+    print(markdown_table(
+        ["frames", "wall p50 (ms)", "wall p99 (ms)", "CPU p50 (ms)", "CPU p99 (ms)",
+         "first frame (ms)"],
+        [[s["frames"], f"{s['wall_p50_ms']:.2f}", f"{s['wall_p99_ms']:.2f}",
+          f"{s['cpu_p50_ms']:.2f}", f"{s['cpu_p99_ms']:.2f}", f"{s['first_frame_ms']:.0f}"]],
+    ))  # fmt: skip
+    th = throughput(args.human, human, height)
+    print(markdown_table(
+        ["frames", "retargeter (frames/s/worker)", "file pipeline (frames/s/worker)"],
+        [[th["frames"], f"{th['retarget_fps']:.0f}", f"{th['file_fps']:.0f}"]],
+    ))  # fmt: skip
+
+
+def _print_serve(lat: dict, ticks) -> None:
+    header = [
+        "stream",
+        "frames",
+        "to queued p50 / p99 (ms)",
+        "to polled p50 / p99 (ms)",
+        "to step end p50 (ms)",
+        "p99 (ms)",
+        "periods (ms)",
+        "rejected",
+        "loop overruns",
+    ]
+    rows = [
+        [
+            kind,
+            r["frames"],
+            f"{r['queued_p50_ms']:.1f} / {r['queued_p99_ms']:.1f}",
+            f"{r['polled_p50_ms']:.1f} / {r['polled_p99_ms']:.1f}",
+            f"{r['p50_ms']:.1f}",
+            f"{r['p99_ms']:.1f}",
+            r["periods_ms"],
+            r["rejected"] or "none",
+            r["overruns"],
+        ]
+        for kind, r in lat.items()
+    ]
+    print(markdown_table(header, rows))
+    for tick in ticks:
+        human, robot = lat[f"human frames, {tick} tick"], lat[f"robot frames, {tick} tick"]
+        print(f"human / robot frames, {tick} tick, p50: {human['p50_ms'] / robot['p50_ms']:.2f}")
 
 
 if __name__ == "__main__":

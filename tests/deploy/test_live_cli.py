@@ -113,3 +113,16 @@ def test_play_and_serve_take_the_same_live_options(capsys):
         assert all(flag in text for flag in flags), command
     with pytest.raises(ValueError, match="rt_priority"):
         LiveOptions(rt_priority=120)
+
+
+def test_serve_offers_the_three_ticks(capsys):
+    import pytest
+
+    from bwm.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["serve", "--help"])
+    text = capsys.readouterr().out
+    assert "--tick {arrival,phase,clock}" in text
+    with pytest.raises(SystemExit):
+        main(["serve", "ckpt.pt", "--tick", "sometimes"])

@@ -215,7 +215,7 @@ def serve(
     source: Literal["g1", "human"] = "g1",
     human_height_m: float = 1.75,
     stream_in: Literal["process", "thread"] = "process",
-    phase_lock: bool = True,
+    tick: Literal["arrival", "phase", "clock"] = "arrival",
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -237,13 +237,16 @@ def serve(
             retargeted: a process of its own that hands the loop only valid frames and the
             drop counts (nothing sent can take the loop's interpreter lock), or threads of
             the loop's process.
-        phase_lock: Slew the 50 Hz tick's phase so that it comes just after a frame arrives
-            (each period within 15-25 ms; a jittery or absent stream leaves it free-running).
+        tick: When the loop steps (docs/live_control.md): "arrival", when a new frame is
+            ready, 15-25 ms after the previous step (20 ms while no frame comes); "phase", on
+            a 20 ms clock whose phase is slewed towards the stream's (each period within
+            15-25 ms); "clock", on a fixed 20 ms clock.
     """
     import dataclasses
 
     from bwm.deploy.guard import BIND_FIX, check_bind, resolve_token
     from bwm.deploy.loop import LiveLoop
+    from bwm.deploy.tick import TickMode
 
     token = resolve_token(token)
     try:
@@ -259,8 +262,8 @@ def serve(
         ) from None
     plant.set_pose(plant.stand_qpos())
     cfg = _loop_cfg(live)
-    lock = dataclasses.replace(cfg.phase_lock, enabled=phase_lock)
-    loop = LiveLoop(controller, stream, plant, dataclasses.replace(cfg, phase_lock=lock))
+    ticks = dataclasses.replace(cfg.tick, mode=TickMode(tick))
+    loop = LiveLoop(controller, stream, plant, dataclasses.replace(cfg, tick=ticks))
     _pin(live.cpu, live.rt_priority)
     greeting = ", clients send the token first" if token else ""
     print(f"command stream: {stream.url} (idle until frames arrive{greeting})")
