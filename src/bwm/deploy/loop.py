@@ -4,8 +4,9 @@ One step, in the strict order of paper 3.4: read the command source, build c_t a
 `bwm.controller.Controller.step` (E, filter against G_{t-1}, Transformer and heads), turn the
 action into PD targets, step 200 Hz physics four times. Every stage is timed; a step that ends
 too late (after the next tick of a clock, or a control period after it was due with arrival
-ticks) is an overrun, and the loop goes on from there instead of bursting to catch up. It sleeps to hold the rate, it never free-runs (unless `Pacing.FREE_RUN`
-is asked for, for offline recording). Against a stream (`LoopCfg.tick`, `bwm.deploy.tick`),
+ticks) is an overrun, and the loop goes on from there instead of bursting to catch up. It
+sleeps to hold the rate, it never free-runs (unless `Pacing.FREE_RUN` is asked for, for
+offline recording). Against a stream (`LoopCfg.tick`, `bwm.deploy.tick`),
 by default it steps when a new frame is ready, no sooner than 15 ms and no later than 25 ms
 after the previous step (20 ms without a stream), so a frame waits for the step that uses it
 only for the hand-over instead of 0-20 ms; the other choices are a 20 ms clock whose phase
