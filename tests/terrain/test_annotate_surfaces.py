@@ -10,6 +10,7 @@ from bwm.terrain.annotate.config import AnnotateCfg
 from bwm.terrain.annotate.surfaces import (
     Merger,
     Part,
+    borrow_normals,
     fit_budget,
     merge_parts,
     placements,
@@ -92,6 +93,52 @@ def test_a_merge_that_would_cut_the_robot_is_refused(rng):
     up = np.tile([0, 0, 1.0], (len(pts), 1))
     m = Merger(pts, up, np.repeat([0, 1], 60), np.ones(len(pts), bool), leg, AnnotateCfg())
     assert len(merge_parts(_parts(m), m)) == 2
+
+
+def _toe(rng, x: float, z: float, tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """One toe rest: 8 points within 1 cm at height z, normals leaning `tilt_deg` about x."""
+    xy = rng.uniform(-0.005, 0.005, (8, 2)) + np.array([x, 0.0])
+    pts = np.c_[xy, z + rng.uniform(0, 0.004, 8)]
+    t = np.radians(tilt_deg)
+    return pts, np.tile([0.0, -np.sin(t), np.cos(t)], (8, 1))
+
+
+def _with_toe(rng, toe_x: float, toe_z: float, tilt_deg: float, soles: int = 2) -> Merger:
+    """Soles on a level top at 0.30 m and one toe rest (its own placement) at toe_x."""
+    top = np.concatenate([_patch(rng, 0.0, y, 0.30) for y in (0.1, -0.1)[:soles]])
+    toe, toe_n = _toe(rng, toe_x, toe_z, tilt_deg)
+    normals = np.r_[np.tile([0, 0, 1.0], (len(top), 1)), toe_n]
+    place = np.repeat(np.arange(soles + 1), [60] * soles + [8])
+    pts = np.r_[top, toe]
+    return Merger(pts, normals, place, np.ones(len(pts), bool), FAR, AnnotateCfg())
+
+
+def test_a_toe_rest_on_the_top_takes_the_tops_normal(rng):
+    # 28 cm behind the soles (beyond the merge gap), leaning 18 degrees (beyond the merge
+    # angle and the level snap): alone it would be a tilted box of its own.
+    m = _with_toe(rng, -0.38, 0.30, 18.0)
+    parts = merge_parts(_parts(m), m)
+    assert len(parts) == 2
+    toe = next(p for p in parts if len(p.idx) == 8)
+    assert np.degrees(np.arccos(toe.box.normal[2])) > 15.0
+    fixed = borrow_normals(parts, m)
+    assert len(fixed) == 2
+    for p in fixed:
+        np.testing.assert_allclose(p.box.normal, [0, 0, 1], atol=1e-9)
+    toe = next(p for p in fixed if len(p.idx) == 8)
+    assert toe.box.top_center[2] == pytest.approx(m.points[toe.idx, 2].min())
+
+
+def test_a_toe_rest_off_the_tops_plane_keeps_its_own_normal(rng):
+    # 11 cm below the top (a ramp's toe rest below a platform), too far away from it, or
+    # beside a surface of no more placements than its own.
+    for x, z, soles in ((-0.38, 0.19, 2), (-1.0, 0.30, 2), (-0.38, 0.30, 1)):
+        m = _with_toe(rng, x, z, 12.6, soles)
+        parts = merge_parts(_parts(m), m)
+        before = {len(p.idx): p.box.normal for p in parts}
+        after = {len(p.idx): p.box.normal for p in borrow_normals(parts, m)}
+        np.testing.assert_allclose(after[8], before[8])
+        assert np.degrees(np.arccos(after[8][2])) == pytest.approx(12.6, abs=0.5)
 
 
 def test_the_budget_merges_the_least_supported_first_and_leaves_the_rest(rng):

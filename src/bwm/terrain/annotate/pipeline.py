@@ -24,6 +24,7 @@ from bwm.terrain.annotate.sampling import sample_links
 from bwm.terrain.annotate.surfaces import (
     Merger,
     Part,
+    borrow_normals,
     fit_budget,
     lowest_drop,
     merge_parts,
@@ -159,7 +160,8 @@ def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResul
     merger = Merger(p, n, place, np.isin(pl, rm.robot.foot_bodies), (a, b, r), cfg)
     parts = _parts(merger, labels)
     clock.lap("fit")
-    parts = fit_budget(merge_parts(parts, merger), merger, cfg.max_boxes)
+    parts = borrow_normals(merge_parts(parts, merger), merger)
+    parts = fit_budget(parts, merger, cfg.max_boxes)
     clock.lap("merge")
     boxes, box_links = _expand(parts, merger, pl)
     clock.lap("expand")

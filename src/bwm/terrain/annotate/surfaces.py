@@ -14,9 +14,12 @@ tilt), and taken level within `level_snap_deg` of vertical (human-made supports 
 and a retarget's feet tilt by a few degrees: docs/terrain.md); its top is the median over
 placements of each placement's lowest point (the paper puts the top at the lowest
 point of all, which on noisy data is the deepest outlier); the penetration guard may then sink
-it down to the lowest point. When a clip still has more boxes than the simulator has slots,
-the least-supported boxes (fewest placements, then fewest points) are merged into their
-nearest coplanar neighbour first; what cannot be merged is reported, never dropped.
+it down to the lowest point. A part of one placement, whose fitted normal rests on a few
+centimetres of one link (a foot on its toe caps), takes the normal of a neighbouring surface
+of several placements whose plane it lies on. When a clip still has more boxes than the
+simulator has slots, the least-supported boxes (fewest placements, then fewest points) are
+merged into their nearest coplanar neighbour first; what cannot be merged is reported, never
+dropped.
 """
 
 from __future__ import annotations
@@ -211,6 +214,42 @@ def merge_parts(parts: list[Part], m: Merger) -> list[Part]:
                 break
         else:
             return parts
+
+
+def borrow_normals(parts: list[Part], m: Merger) -> list[Part]:
+    """Parts take the normal of a surface of more placements whose plane they lie on.
+
+    A part's normal rests on its lowest points, and when they are a handful (one placement
+    of a foot on its toe caps, its heel or a sole edge, or one such stance that sits lowest
+    among a part's placements) it is ill-conditioned: 10-20 degrees off its support, too far
+    for the merge and the level snap. A part is refitted with the normal of the nearest part
+    of more placements whose plane it lies on (its lowest point within `merge_height_m` of
+    it), whose normal is within twice `merge_angle_deg` of its own and whose points come
+    within twice `merge_gap_m` (the budget's looser bounds: only the normal is taken, the part
+    keeps its footprint and its top is its lowest point along that normal), if the refitted
+    box clears the robot; then merging runs again. A part that agrees with a surface it lies
+    on, or lies on none (a single toe rest on a ramp), keeps its own normal.
+    """
+    counts = [len(np.unique(m.place[p.idx])) for p in parts]
+    cos_angle = np.cos(np.radians(2.0 * m.cfg.merge_angle_deg))
+    out, changed = list(parts), False
+    for k, part in enumerate(parts):
+        below = []
+        for j, other in enumerate(parts):
+            n = other.box.normal
+            if counts[j] <= counts[k] or part.box.normal @ n < cos_angle:
+                continue
+            low = float(((m.points[part.idx] - other.box.top_center) @ n).min())
+            if abs(low) <= m.cfg.merge_height_m:
+                below.append(j)
+        # Cheap first: a part level with a level surface it lies on needs nothing.
+        if not below or any(part.box.normal @ parts[j].box.normal > 1 - 1e-12 for j in below):
+            continue
+        gap, j = min((m.gap(part, parts[j]), j) for j in below)
+        box = m.fit(part.idx, parts[j].box.normal) if gap <= 2 * m.cfg.merge_gap_m else None
+        if box is not None:
+            out[k], changed = Part(part.idx, box), True
+    return merge_parts(out, m) if changed else out
 
 
 def fit_budget(parts: list[Part], m: Merger, budget: int) -> list[Part]:
