@@ -134,7 +134,7 @@ class Args:
     """Where the server runs (`bwm serve --stream-in`)."""
     repeats: int = 1
     """Clean and abuse runs, alternating, this many times each."""
-    tick: Literal["arrival", "phase", "clock"] = "arrival"
+    tick: Literal["arrival", "phase", "clock"] = "phase"
     """When the loop steps (`bwm serve --tick`): on a new frame's arrival, on the phase-locked
     clock, or on the fixed clock."""
 

@@ -18,7 +18,9 @@ from bwm.deploy.guard import StreamLimits
 from bwm.deploy.loop import LiveLoop, LoopCfg, LoopMode, Pacing
 from bwm.deploy.sources import Frame, Poll, SourceStats
 from bwm.deploy.stream_process import ProcessSource, websocket_source
-from bwm.deploy.tick import TickMode
+from bwm.deploy.tick import TickCfg, TickMode
+
+ARRIVAL = TickCfg(mode=TickMode.ARRIVAL)
 
 FLOOD = textwrap.dedent(
     """
@@ -43,7 +45,7 @@ FLOOD = textwrap.dedent(
 
 def _flood(source, small_model, plant, seconds: float, valid: bool) -> LiveLoop:
     plant.set_pose(plant.stand_qpos())
-    cfg = LoopCfg(max_duration_s=seconds + 0.5, warmup_steps=0)
+    cfg = LoopCfg(max_duration_s=seconds + 0.5, warmup_steps=0, tick=ARRIVAL)
     loop = LiveLoop(Controller(small_model, 3.0), source, plant, cfg)
     assert loop.tick_mode is TickMode.ARRIVAL
     argv = [sys.executable, "-c", FLOOD, source.url, str(seconds), "1" if valid else "0"]
@@ -154,7 +156,7 @@ def simulated(monkeypatch, small_model, plant):
     def run(ready_after_s, seconds: float, slow_poll: dict | None = None):
         t0 = clock.now
         source = ScheduledSource(clock, t0 + np.asarray(ready_after_s), frame, slow_poll)
-        cfg = LoopCfg(max_duration_s=seconds, warmup_steps=0, pacing=Pacing.REALTIME)
+        cfg = LoopCfg(max_duration_s=seconds, warmup_steps=0, pacing=Pacing.REALTIME, tick=ARRIVAL)
         loop = LiveLoop(Controller(small_model, 3.0), source, plant, cfg)
         assert loop.tick_mode is TickMode.ARRIVAL
         loop.run()

@@ -215,7 +215,7 @@ def serve(
     source: Literal["g1", "human"] = "g1",
     human_height_m: float = 1.75,
     stream_in: Literal["process", "thread"] = "process",
-    tick: Literal["arrival", "phase", "clock"] = "arrival",
+    tick: Literal["arrival", "phase", "clock"] = "phase",
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 

@@ -50,9 +50,12 @@ class TickMode(enum.Enum):
 class TickCfg:
     """When the loop steps (module docstring)."""
 
-    mode: TickMode = TickMode.ARRIVAL
+    mode: TickMode = TickMode.PHASE
     """Arrival ticks, the phase-locked clock (`LoopCfg.phase_lock`) or the fixed clock, for a
-    source that streams (one with `wait_frame`); any other source runs on the fixed clock."""
+    source that streams (one with `wait_frame`); any other source runs on the fixed clock.
+    The phase lock is the default: it is the mode the abuse benchmark was run with on a quiet
+    machine (docs/untrusted_inputs.md); arrival ticks cut the latency of human frames but
+    have no such run yet (docs/retargeting.md)."""
     min_period_s: float = 0.015
     """Arrival ticks: the shortest time from one step's due time to the next's."""
     max_period_s: float = 0.025
