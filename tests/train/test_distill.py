@@ -13,10 +13,12 @@ from tests.small_model import SMALL as _SMALL
 from tests.train.toy_env import ACTION, ToyEnv
 
 from bwm.env.config import EnvCfg
+from bwm.filter import retract
 from bwm.env.env import TrackingEnv
 from bwm.train.distill import DistillRunner, as_observation, imitation_losses, score_teachers
 from bwm.train.distill_config import DistillCfg, beta_at, learning_rate_at
 from bwm.train.distill_run import build_distill_runner, ship_checkpoint
+from bwm.train.policies import filter_as_affine, filtered_command
 
 SMALL = dataclasses.replace(_SMALL, critic_hidden=(64, 64))
 
@@ -243,3 +245,46 @@ def test_per_clip_teacher_is_the_one_with_the_higher_tracking_reward(g1):
     env.close()
     assert scores.shape == (2, 2)
     assert torch.all(scores[:, 1] > scores[:, 0])
+
+
+def test_the_filter_as_an_affine_map_is_eq_4():
+    gen = torch.Generator().manual_seed(0)
+    z = torch.randn(6, 4, generator=gen)
+    weights = torch.softmax(torch.randn(6, 3, generator=gen), -1)
+    mu = torch.randn(6, 3, 4, generator=gen)
+    log_sigma = 0.3 * torch.randn(6, 3, 4, generator=gen)
+    z[0] = mu[0, 0]  # on a mode: inside every radius, passes unchanged
+    res = retract(z, weights, mu, log_sigma, 1.5)
+    assert res.fired.any() and not res.fired.all()
+    ratio, offset = filter_as_affine(z, res.z, res.m2, res.fired, 1.5)
+    torch.testing.assert_close(filtered_command(z, ratio, offset), res.z)
+    assert torch.all(ratio[~res.fired] == 1) and torch.all(offset[~res.fired] == 0)
+    i = int(res.fired.nonzero()[0])
+    mu_k = mu[i, res.k[i]]
+    want = mu_k + 1.5 / math.sqrt(float(res.m2[i])) * (z[i] - mu_k)  # Eq. (4) by hand
+    torch.testing.assert_close(filtered_command(z[i], ratio[i], offset[i]), want)
+
+
+def test_a_filtered_student_learns_the_commands_it_committed(tmp_path):
+    runner = _runner(_cfg(tmp_path, filter_r_safe=0.5, beta_start=0.0))
+    seg = runner.collect()
+    fired = seg.data["fired"]
+    assert fired.any() and torch.all(seg.data["filter_ratio"][fired] < 1)
+    data, prefix = seg.select(torch.arange(runner.cfg.num_envs))
+    with torch.no_grad():
+        ev = runner.policy.evaluate(data, prefix)
+    # The update recomputes the controller that acted: the retracted commands, not the raw.
+    torch.testing.assert_close(ev.mean, data["mean"], atol=1e-5, rtol=1e-5)
+    data.pop("filter_ratio"), data.pop("filter_offset")
+    with torch.no_grad():
+        raw = runner.policy.evaluate(data, prefix)
+    assert not torch.allclose(raw.mean, data["mean"], atol=1e-4)
+    runner.update(seg)  # and learns from them
+
+
+def test_unfiltered_students_store_no_filter_and_mlps_cannot_filter(tmp_path):
+    assert "filter_ratio" not in _runner(_cfg(tmp_path)).collect().data
+    with pytest.raises(ValueError, match="MLP"):
+        _cfg(tmp_path, policy="mlp", filter_r_safe=3.0)
+    with pytest.raises(ValueError, match="filter_r_safe"):
+        _cfg(tmp_path, filter_r_safe=-1.0)

@@ -110,10 +110,11 @@ class DAggerActor:
         n = target.shape[0]
         by_teacher = torch.rand(n, generator=generator, device=generator.device) < self.beta
         action = torch.where(by_teacher.to(target.device)[:, None], target, out.mean)
+        labels = {"teacher_action": target, "teacher_acted": by_teacher.to(target.device)}
         return out._replace(
             action=action,
             log_prob=action_log_prob(action, out.mean, out.log_std),
-            extras={"teacher_action": target, "teacher_acted": by_teacher.to(target.device)},
+            extras=(out.extras or {}) | labels,
         )
 
 
@@ -176,6 +177,8 @@ class DistillRunner(Runner):
         scores: Tensor | None = None,
         **kw,
     ) -> None:
+        if hasattr(policy, "rollout_r_safe"):  # the BWM: act and learn through the filter
+            policy.rollout_r_safe, policy.controller = dcfg.filter_r_safe, None
         super().__init__(dcfg.train_cfg(), env, policy, **kw)
         self.dcfg, self.teachers, self.choice, self.scores = dcfg, teachers, choice, scores
         self.actor = DAggerActor(policy, teachers, env, choice)

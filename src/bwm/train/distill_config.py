@@ -58,6 +58,11 @@ class DistillCfg:
     """beta_i = max(beta_min, beta_start * beta_decay**i)."""
     beta_min: float = 0.0
     """Floor of the teacher's share of executed actions."""
+    filter_r_safe: float = math.inf
+    """R_safe of the OOD filter (paper 3.4) the BWM student acts through while it learns: inf
+    trains the unfiltered network; a finite radius (the deployed 3.0) trains the controller as
+    it is deployed, the action head fed the retracted commands it will see (a deviation: the
+    paper trains unfiltered and filters only at deployment)."""
     fit_log_std: bool = True
     """Fit the action log-std by the Gaussian likelihood of the teacher's action (mean
     detached), so PPO fine-tuning starts from the student's residual error."""
@@ -92,6 +97,10 @@ class DistillCfg:
             raise ValueError("learning rates must be positive")
         if self.score_s <= 0:
             raise ValueError("score_s must be positive")
+        if math.isnan(self.filter_r_safe) or self.filter_r_safe < 0:
+            raise ValueError(f"filter_r_safe must be >= 0 or inf, got {self.filter_r_safe}")
+        if self.policy == "mlp" and math.isfinite(self.filter_r_safe):
+            raise ValueError("the MLP student has no world model to filter with: filter_r_safe inf")
         if self.resume is not None and self.init_from is not None:
             raise ValueError("give either resume or init_from, not both")
 

@@ -56,6 +56,43 @@ class Evaluation(NamedTuple):
     """Auxiliary losses (scalars, unweighted) by name; empty for the MLP."""
 
 
+def filter_as_affine(
+    z_raw: Tensor, z_filtered: Tensor, m2: Tensor, fired: Tensor, r_safe: float | Tensor
+) -> tuple[Tensor, Tensor]:
+    """The filter's retraction of one step as z* = offset + ratio * z_raw (Eq. 4).
+
+    Eq. (4) is z* = mu + (R / M) (z_raw - mu): with ratio = R / M where the filter fired (1
+    elsewhere), offset = z* - ratio * z_raw = (1 - ratio) mu, so no division by 1 - ratio.
+
+    Args:
+        z_raw: Raw commands, (N, D).
+        z_filtered: Committed commands, (N, D).
+        m2: M^2 of the raw commands under the selected component, (N,).
+        fired: Where the filter retracted, bool (N,).
+        r_safe: The radius it used, float or (N,).
+
+    Returns:
+        (ratio (N,), offset (N, D)).
+    """
+    r = torch.as_tensor(r_safe, dtype=z_raw.dtype, device=z_raw.device)
+    ratio = torch.where(fired, r * torch.rsqrt(m2.clamp_min(torch.finfo(m2.dtype).tiny)), 1.0)
+    return ratio, z_filtered - ratio[:, None] * z_raw
+
+
+def filtered_command(z: Tensor, ratio: Tensor, offset: Tensor) -> Tensor:
+    """The committed command for recomputed raw commands, the rollout's retraction held fixed.
+
+    Gradients reach the encoder through `z` scaled by the ratio; the ratio and the mode it
+    retracts toward are constants of the rollout (the filter is locally this affine map).
+
+    Args:
+        z: Raw commands recomputed with gradients, (..., D).
+        ratio: The rollout's R / M (1 where the filter did not fire), (...,).
+        offset: The rollout's (1 - ratio) mu, (..., D).
+    """
+    return offset + ratio.unsqueeze(-1) * z
+
+
 def gaussian_entropy(log_std: Tensor) -> Tensor:
     """Entropy of a diagonal Gaussian, summed over the last axis."""
     return (log_std + 0.5 * math.log(2 * math.pi * math.e)).sum(-1)
@@ -73,10 +110,13 @@ class BWMActorCritic(nn.Module):
         self.aux_cfg = aux
         self.num_envs = num_envs
         self.controller: Controller | None = None
+        self.rollout_r_safe = R_SAFE_TRAINING
+        """Radius of the filter the rollout acts through; finite: the update trains the
+        controller as deployed (`filtered_command`), the filter's ratio held fixed."""
 
     def _controller(self) -> Controller:
         if self.controller is None:
-            self.controller = Controller(self.model, R_SAFE_TRAINING, self.num_envs)
+            self.controller = Controller(self.model, self.rollout_r_safe, self.num_envs)
         return self.controller
 
     @property
@@ -108,19 +148,29 @@ class BWMActorCritic(nn.Module):
         )
         out = res.out
         log_prob = action_log_prob(res.action, out.action_mean, out.action_log_std)
+        extras = None
+        if math.isfinite(self.rollout_r_safe):
+            ratio, offset = filter_as_affine(
+                res.z_raw, res.z_filtered, res.m2, res.fired, ctrl.r_safe
+            )
+            extras = {"filter_ratio": ratio, "filter_offset": offset}
         return Act(
             res.action,
             log_prob,
             out.action_mean,
             out.action_log_std,
             res.fired,
+            extras,
         )
 
     def evaluate(self, seg: dict[str, Tensor], prefix) -> Evaluation:
         """Recompute a segment of B environments, (B, T, ...), attached to their prefix."""
         z = self.model.encode(seg["window"])
+        z_cmd = z
+        if "filter_ratio" in seg:
+            z_cmd = filtered_command(z, seg["filter_ratio"], seg["filter_offset"])
         out = self.model.forward_sequence(
-            seg["state"], seg["prev_action"], z, seg["episode_start"], prefix
+            seg["state"], seg["prev_action"], z_cmd, seg["episode_start"], prefix
         )
         # No transition is supervised across an episode boundary (paper 3.2, Eq. 2).
         valid = ~seg["done"]
