@@ -59,6 +59,9 @@ class AnnotateCfg:
     """... and start only after the sample moved into the support faster than this within the
     deceleration window: a hand comes down onto a top, one hanging beside a body that stops
     only decelerates with it."""
+    limb_min_placements: int = 2
+    """... and a surface touched only by them needs this many placements (touches) to be a
+    box: a limb held still in the air reads like one at rest on something."""
     seat_links: tuple[str, ...] = (
         "pelvis",
         "left_hip_roll_link",
@@ -155,5 +158,9 @@ class AnnotateCfg:
             raise ValueError("AnnotateCfg.fill_ratio must lie in (0, 1)")
         if self.max_boxes < 1 or self.merge_angle_deg < 0 or self.merge_height_m < 0:
             raise ValueError("AnnotateCfg needs max_boxes >= 1 and non-negative merge bounds")
-        if self.min_contact_frames < 1 or self.cluster_min_samples < 1:
+        if (
+            self.min_contact_frames < 1
+            or self.cluster_min_samples < 1
+            or self.limb_min_placements < 1
+        ):
             raise ValueError("AnnotateCfg frame and sample counts must be at least 1")

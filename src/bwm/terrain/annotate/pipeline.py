@@ -25,6 +25,7 @@ from bwm.terrain.annotate.surfaces import (
     Merger,
     Part,
     borrow_normals,
+    drop_limb_only,
     fit_budget,
     lowest_drop,
     merge_parts,
@@ -157,10 +158,11 @@ def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResul
         min_samples=cfg.cluster_min_samples,
     )
     clock.lap("clustering")
-    merger = Merger(p, n, place, np.isin(pl, rm.robot.foot_bodies), (a, b, r), cfg)
+    feet, limb = np.isin(pl, rm.robot.foot_bodies), np.isin(pl, cfg.limb_links)
+    merger = Merger(p, n, place, feet, (a, b, r), cfg, limb)
     parts = _parts(merger, labels)
     clock.lap("fit")
-    parts = borrow_normals(merge_parts(parts, merger), merger)
+    parts = drop_limb_only(borrow_normals(merge_parts(parts, merger), merger), merger)
     parts = fit_budget(parts, merger, cfg.max_boxes)
     clock.lap("merge")
     boxes, box_links = _expand(parts, merger, pl)

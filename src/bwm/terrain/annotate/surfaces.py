@@ -138,19 +138,25 @@ class Merger:
     feet: np.ndarray
     segments: tuple[np.ndarray, np.ndarray, np.ndarray]
     cfg: AnnotateCfg
+    limb: np.ndarray | None = None
+    """Which points come from `AnnotateCfg.limb_links` (default: none)."""
+
+    def surface(self, idx: np.ndarray, normal: np.ndarray | None = None) -> Box:
+        """The surface box of these points as fitted, not yet settled against the robot."""
+        return surface_box(
+            self.points[idx],
+            self.normals[idx],
+            self.place[idx],
+            self.feet[idx],
+            self.cfg.box_thickness_m,
+            normal,
+            snap_deg(self.cfg, self.feet[idx]),
+        )
 
     def fit(self, idx: np.ndarray, normal: np.ndarray | None = None) -> Box | None:
         """The settled surface box of these points (None when it cannot clear the robot)."""
         p, cfg = self.points[idx], self.cfg
-        box = surface_box(
-            p,
-            self.normals[idx],
-            self.place[idx],
-            self.feet[idx],
-            cfg.box_thickness_m,
-            normal,
-            snap_deg(cfg, self.feet[idx]),
-        )
+        box = self.surface(idx, normal)
         return settle_box(
             box,
             *self.segments,
@@ -233,9 +239,12 @@ def borrow_normals(parts: list[Part], m: Merger) -> list[Part]:
     counts = [len(np.unique(m.place[p.idx])) for p in parts]
     cos_angle = np.cos(np.radians(2.0 * m.cfg.merge_angle_deg))
     out, changed = list(parts), False
-    for k, part in enumerate(parts):
+    # Best supported first, so that a part lends the normal it has itself taken (a toe rest
+    # beside a tilted stance of a few placements beside the top gets the top's normal).
+    for k in sorted(range(len(parts)), key=lambda i: -counts[i]):
+        part = parts[k]
         below = []
-        for j, other in enumerate(parts):
+        for j, other in enumerate(out):
             n = other.box.normal
             if counts[j] <= counts[k] or part.box.normal @ n < cos_angle:
                 continue
@@ -243,13 +252,30 @@ def borrow_normals(parts: list[Part], m: Merger) -> list[Part]:
             if abs(low) <= m.cfg.merge_height_m:
                 below.append(j)
         # Cheap first: a part level with a level surface it lies on needs nothing.
-        if not below or any(part.box.normal @ parts[j].box.normal > 1 - 1e-12 for j in below):
+        if not below or any(part.box.normal @ out[j].box.normal > 1 - 1e-12 for j in below):
             continue
-        gap, j = min((m.gap(part, parts[j]), j) for j in below)
-        box = m.fit(part.idx, parts[j].box.normal) if gap <= 2 * m.cfg.merge_gap_m else None
-        if box is not None:
-            out[k], changed = Part(part.idx, box), True
+        gap, j = min((m.gap(part, out[j]), j) for j in below)
+        if gap > 2 * m.cfg.merge_gap_m:
+            continue
+        normal = out[j].box.normal
+        box = m.fit(part.idx, normal)
+        out[k], changed = Part(part.idx, m.surface(part.idx, normal) if box is None else box), True
     return merge_parts(out, m) if changed else out
+
+
+def drop_limb_only(parts: list[Part], m: Merger) -> list[Part]:
+    """Parts touched by limbs only, at fewer than `limb_min_placements` placements, go.
+
+    A hand or knee touches with the round end of a capsule, and one held still in the air
+    reads like one at rest: the approach test (`contacts.approached`) tells them apart only
+    by speed, and capture noise gives a hand hanging beside a standing body the few
+    centimetres per second that pass it. One still limb is therefore no evidence of a
+    support; a surface also stood or sat on, or touched at several placements, is kept.
+    """
+    if m.limb is None:
+        return list(parts)
+    need = m.cfg.limb_min_placements
+    return [p for p in parts if not m.limb[p.idx].all() or len(np.unique(m.place[p.idx])) >= need]
 
 
 def fit_budget(parts: list[Part], m: Merger, budget: int) -> list[Part]:
