@@ -11,6 +11,7 @@ from bwm.terrain.annotate.surfaces import (
     Merger,
     Part,
     borrow_normals,
+    drop_limb_only,
     fit_budget,
     merge_parts,
     placements,
@@ -139,6 +140,72 @@ def test_a_toe_rest_off_the_tops_plane_keeps_its_own_normal(rng):
         after = {len(p.idx): p.box.normal for p in borrow_normals(parts, m)}
         np.testing.assert_allclose(after[8], before[8])
         assert np.degrees(np.arccos(after[8][2])) == pytest.approx(12.6, abs=0.5)
+
+
+def test_a_toe_rest_where_the_robot_dips_through_the_top_still_takes_its_normal(rng):
+    # A sole capsule passes down through the top at the toe's footprint at some frame (a
+    # retarget's transient): no box there clears the robot, level or tilted. The toe rests
+    # on the top all the same: it takes the top's normal, and the expansion, which can place
+    # no box there, drops it instead of leaving an 18 degree box on a level top.
+    from bwm.terrain.annotate.pipeline import _expand
+
+    base = _with_toe(rng, -0.38, 0.30, 18.0)
+    sole = (np.array([[[-0.38, 0.0, 0.20]]]), np.array([[[-0.38, 0.0, 0.45]]]), np.array([0.01]))
+    m = Merger(base.points, base.normals, base.place, base.feet, sole, base.cfg)
+    parts = merge_parts(_parts(m), m)
+    toe = next(p for p in parts if len(p.idx) == 8)
+    assert np.degrees(np.arccos(toe.box.normal[2])) > 15.0
+    fixed = borrow_normals(parts, m)
+    assert len(fixed) == 2
+    for p in fixed:
+        np.testing.assert_allclose(p.box.normal, [0, 0, 1], atol=1e-9)
+    boxes, _ = _expand(fixed, m, np.full(len(m.points), "left_ankle_roll_link"))
+    assert len(boxes) == 1 and boxes[0].half_extents[0] > 0.1
+
+
+def test_a_toe_rest_beside_a_tilted_stance_takes_the_normal_that_stance_takes(rng):
+    # Top: three level prints (3 placements). A stance of 2 toe rests leaning 12 degrees lies
+    # on the top's plane 25 cm off it, a single toe rest leaning 18 degrees 25 cm beyond
+    # that (each beyond the merge gap of the next, the toe within the borrowing reach of the
+    # stance only). The stance takes the top's normal, and the toe the one the stance took:
+    # everything ends level, not the toe at the stance's 12 degrees.
+    top = np.concatenate([_patch(rng, 0.0, y, 0.30) for y in (0.1, 0.0, -0.1)])
+    stance = [_toe(rng, -0.35, 0.30, 12.0), _toe(rng, -0.36, 0.30, 12.0)]
+    toe = _toe(rng, -0.60, 0.30, 18.0)
+    pts = np.concatenate([top] + [p for p, _ in stance] + [toe[0]])
+    normals = np.concatenate(
+        [np.tile([0, 0, 1.0], (len(top), 1))] + [n for _, n in stance] + [toe[1]]
+    )
+    place = np.repeat(np.arange(6), [60, 60, 60, 8, 8, 8])
+    m = Merger(pts, normals, place, np.ones(len(pts), bool), FAR, AnnotateCfg())
+    groups = [np.arange(180), np.arange(180, 196), np.arange(196, 204)]
+    parts = [Part(g, m.fit(g)) for g in groups]
+    assert [round(float(np.degrees(np.arccos(p.box.normal[2])))) for p in parts] == [0, 12, 18]
+    for p in borrow_normals(parts, m):
+        np.testing.assert_allclose(p.box.normal, [0, 0, 1], atol=1e-9)
+
+
+def test_a_surface_that_only_one_still_limb_touched_makes_no_box(rng):
+    # A hand held still in the air (one placement) is dropped; two hand placements, or one
+    # foot placement, are evidence of a surface and stay.
+    pts = np.concatenate([_patch(rng, x, 0.0, 0.55, 8) for x in (0.0, 1.0, 1.05, 2.0)])
+    place = np.repeat([0, 1, 2, 3], 8)
+    limb = np.repeat([True, True, True, False], 8)
+    up = np.tile([0, 0, 1.0], (len(pts), 1))
+    m = Merger(pts, up, place, ~limb, FAR, AnnotateCfg(), limb)
+    groups = [np.arange(8), np.arange(8, 24), np.arange(24, 32)]
+    parts = [Part(g, m.fit(g)) for g in groups]
+    kept = drop_limb_only(parts, m)
+    assert [len(p.idx) for p in kept] == [16, 8]
+    assert len(drop_limb_only(parts, Merger(pts, up, place, ~limb, FAR, AnnotateCfg()))) == 3
+    assert len(drop_limb_only(parts, replace_cfg(m, limb_min_placements=1))) == 3
+
+
+def replace_cfg(m: Merger, **kw) -> Merger:
+    """The same merger under a changed config."""
+    from dataclasses import replace
+
+    return replace(m, cfg=replace(m.cfg, **kw))
 
 
 def test_the_budget_merges_the_least_supported_first_and_leaves_the_rest(rng):
