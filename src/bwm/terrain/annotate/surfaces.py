@@ -16,10 +16,11 @@ placements of each placement's lowest point (the paper puts the top at the lowes
 point of all, which on noisy data is the deepest outlier); the penetration guard may then sink
 it down to the lowest point. A part of one placement, whose fitted normal rests on a few
 centimetres of one link (a foot on its toe caps), takes the normal of a neighbouring surface
-of several placements whose plane it lies on. When a clip still has more boxes than the
-simulator has slots, the least-supported boxes (fewest placements, then fewest points) are
-merged into their nearest coplanar neighbour first; what cannot be merged is reported, never
-dropped.
+of several placements whose plane it lies on. A surface touched only by limbs (hands, knees)
+at fewer than `limb_min_placements` placements is no box: a limb held still in the air reads
+like one at rest. When a clip still has more boxes than the simulator has slots, the
+least-supported boxes (fewest placements, then fewest points) are merged into their nearest
+coplanar neighbour first; what cannot be merged is reported, never dropped for the budget.
 """
 
 from __future__ import annotations
@@ -232,9 +233,17 @@ def borrow_normals(parts: list[Part], m: Merger) -> list[Part]:
     of more placements whose plane it lies on (its lowest point within `merge_height_m` of
     it), whose normal is within twice `merge_angle_deg` of its own and whose points come
     within twice `merge_gap_m` (the budget's looser bounds: only the normal is taken, the part
-    keeps its footprint and its top is its lowest point along that normal), if the refitted
-    box clears the robot; then merging runs again. A part that agrees with a surface it lies
-    on, or lies on none (a single toe rest on a ramp), keeps its own normal.
+    keeps its footprint and its top is its lowest point along that normal); then merging runs
+    again. A part that agrees with a surface it lies on, or lies on none (a single toe rest
+    on a ramp), keeps its own normal.
+
+    Parts are refitted best supported first, and each lends the normal it has taken: a toe
+    rest nearest to a tilted stance of a few placements, which itself lies on the top, gets
+    the top's normal, not the stance's tilt. The normal is taken even where the refitted box
+    cannot be settled against the robot: a link that passes down through the support at
+    some frame (a retarget's transient) leaves no box there clear of it, level or tilted,
+    and a tilted fit that dodges it is no evidence of a tilted surface. Such a box is left to
+    the expansion, which shrinks it off the link or drops it.
     """
     counts = [len(np.unique(m.place[p.idx])) for p in parts]
     cos_angle = np.cos(np.radians(2.0 * m.cfg.merge_angle_deg))
