@@ -19,7 +19,7 @@ REQUIRED = {False: 1.0, True: 0.95}
 
 
 BELOW_THE_FLOOR = pytest.mark.xfail(
-    reason="noisy tall-box clips: toe placements leave tilted boxes (docs/terrain.md)",
+    reason="noisy tall-box clips: 21 of the first 23 correct, 50 not audited (docs/terrain.md)",
     strict=False,
 )
 CASES = [
@@ -35,3 +35,13 @@ def test_share_of_50_clips_correct(g1_model, kind, noisy):
     rows = [audit_clip(g1_model, kind, seed, noisy) for seed in range(CLIPS_PER_KIND)]
     wrong = [r.seed for r in rows if not r.correct]
     assert len(rows) - len(wrong) >= REQUIRED[noisy] * CLIPS_PER_KIND, f"{kind}: seeds {wrong}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [4, 9, 22])
+def test_noisy_tall_box_clips_without_spurious_boxes(g1_model, seed):
+    # Seed 4: toe rests where a sole capsule dips through the top, one beside a tilted
+    # stance; 9: both hands hanging still in the air before the climb; 22: a strip of
+    # twelve placements fitted 8 degrees off level. Each left spurious boxes before.
+    verdict = audit_clip(g1_model, "tallbox", seed, True)
+    assert verdict.correct, verdict

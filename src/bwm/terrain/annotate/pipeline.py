@@ -176,20 +176,28 @@ def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResul
 
 
 def _parts(m: Merger, labels: np.ndarray) -> list[Part]:
-    """Fit and split every cluster; each part's box from the robust surface statistics."""
+    """Fit and split every cluster; each part's box from the robust surface statistics.
+
+    A foot part of several placements takes the normal of their aligned lowest envelope
+    (`surfaces.aligned_normal`, as a merged surface does): the cluster's own normal rests on
+    its lowest points, and of placements a centimetre apart in height those are the lowest
+    placement's few, which across a strip one sole wide can lean 8 degrees. Parts of one
+    placement, and of round links, keep the cluster's normal.
+    """
     parts = []
     for k in range(labels.max(initial=-1) + 1):
         members = np.flatnonzero(labels == k)
         fits = fit_cluster(m.points[members], m.normals[members], m.cfg, feet=m.feet[members])
         for fitted, idx in fits:
             ids = members[idx]
+            several = len(np.unique(m.place[ids])) > 1 and m.feet[ids].mean() > 0.5
             box = surface_box(
                 m.points[ids],
                 m.normals[ids],
                 m.place[ids],
                 m.feet[ids],
                 m.cfg.box_thickness_m,
-                fitted.normal,
+                None if several else fitted.normal,
                 snap_deg(m.cfg, m.feet[ids]),
             )
             parts.append(Part(ids, box))
