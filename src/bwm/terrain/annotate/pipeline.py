@@ -180,9 +180,9 @@ def _parts(m: Merger, labels: np.ndarray) -> list[Part]:
 
     A foot part of several placements takes the normal of their aligned lowest envelope
     (`surfaces.aligned_normal`, as a merged surface does): the cluster's own normal rests on
-    its lowest points, and of placements a centimetre apart in height those are the lowest
-    placement's few, which across a strip one sole wide can lean 8 degrees. Parts of one
-    placement, and of round links, keep the cluster's normal.
+    its lowest points, and of placements a centimetre apart in height these may be the lowest
+    placement's few (a noisy tall-box strip of twelve placements one sole wide came out 8.1
+    degrees off level). Parts of one placement, and of round links, keep the cluster's normal.
     """
     parts = []
     for k in range(labels.max(initial=-1) + 1):
