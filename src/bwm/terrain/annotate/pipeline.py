@@ -25,6 +25,7 @@ from bwm.terrain.annotate.surfaces import (
     Merger,
     Part,
     borrow_normals,
+    drop_limb_only,
     fit_budget,
     lowest_drop,
     merge_parts,
@@ -157,10 +158,11 @@ def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResul
         min_samples=cfg.cluster_min_samples,
     )
     clock.lap("clustering")
-    merger = Merger(p, n, place, np.isin(pl, rm.robot.foot_bodies), (a, b, r), cfg)
+    feet, limb = np.isin(pl, rm.robot.foot_bodies), np.isin(pl, cfg.limb_links)
+    merger = Merger(p, n, place, feet, (a, b, r), cfg, limb)
     parts = _parts(merger, labels)
     clock.lap("fit")
-    parts = borrow_normals(merge_parts(parts, merger), merger)
+    parts = drop_limb_only(borrow_normals(merge_parts(parts, merger), merger), merger)
     parts = fit_budget(parts, merger, cfg.max_boxes)
     clock.lap("merge")
     boxes, box_links = _expand(parts, merger, pl)
@@ -174,20 +176,28 @@ def _annotate(rm: RobotModel, motion: Motion, cfg: AnnotateCfg) -> AnnotateResul
 
 
 def _parts(m: Merger, labels: np.ndarray) -> list[Part]:
-    """Fit and split every cluster; each part's box from the robust surface statistics."""
+    """Fit and split every cluster; each part's box from the robust surface statistics.
+
+    A foot part of several placements takes the normal of their aligned lowest envelope
+    (`surfaces.aligned_normal`, as a merged surface does): the cluster's own normal rests on
+    its lowest points, and of placements a centimetre apart in height these may be the lowest
+    placement's few (a noisy tall-box strip of twelve placements one sole wide came out 8.1
+    degrees off level). Parts of one placement, and of round links, keep the cluster's normal.
+    """
     parts = []
     for k in range(labels.max(initial=-1) + 1):
         members = np.flatnonzero(labels == k)
         fits = fit_cluster(m.points[members], m.normals[members], m.cfg, feet=m.feet[members])
         for fitted, idx in fits:
             ids = members[idx]
+            several = len(np.unique(m.place[ids])) > 1 and m.feet[ids].mean() > 0.5
             box = surface_box(
                 m.points[ids],
                 m.normals[ids],
                 m.place[ids],
                 m.feet[ids],
                 m.cfg.box_thickness_m,
-                fitted.normal,
+                None if several else fitted.normal,
                 snap_deg(m.cfg, m.feet[ids]),
             )
             parts.append(Part(ids, box))
