@@ -13,8 +13,8 @@ from tests.small_model import SMALL as _SMALL
 from tests.train.toy_env import ACTION, ToyEnv
 
 from bwm.env.config import EnvCfg
-from bwm.filter import retract
 from bwm.env.env import TrackingEnv
+from bwm.filter import retract
 from bwm.train.distill import DistillRunner, as_observation, imitation_losses, score_teachers
 from bwm.train.distill_config import DistillCfg, beta_at, learning_rate_at
 from bwm.train.distill_run import build_distill_runner, ship_checkpoint
