@@ -110,7 +110,8 @@ def test_second_process_frames_garbage_pause_switch(tick, small_model, plant, g1
     else:
         lo, hi = cfg.tick.min_period_s, cfg.tick.max_period_s
         periods = periods[~late]
-    assert periods.min() >= lo - 1e-12 and periods.max() <= hi + 1e-12
+    # Periods are differences of clock readings of about 1e4 s, each rounded to ~1e-12 s.
+    assert periods.min() >= lo - 1e-9 and periods.max() <= hi + 1e-9
     # Garbage rejected and counted by reason, nothing else lost.
     assert src.stats.rejected == GARBAGE
     assert src.stats.accepted == 100 + 25 + 40 + 1 + 40 + 1 + 25
