@@ -3,12 +3,14 @@ back, at most a bounded amount per poll, the newest winning."""
 
 from __future__ import annotations
 
+import functools
 import json
 import socket
 import time
 
 import numpy as np
 import pytest
+from tests.deploy.slow_source import SlowToReport
 from tests.deploy.test_human_source import _msg, capture  # noqa: F401 (a fixture)
 from tests.deploy.test_stream_guard import J, frame
 from websockets.exceptions import ConnectionClosed
@@ -56,6 +58,16 @@ def test_frames_controls_and_garbage_cross_as_valid_frames_and_counts():
     assert not src.alive
     assert src.stats.accepted == 7
     assert src.stats.rejected == {"json": 1, "not_object": 1, "out_of_order": 1, "binary": 1}
+
+
+def test_the_ready_message_comes_before_any_batch():
+    # The forwarder's first batch always carries counters; were it started before `ready`, a
+    # source slow to report its address would let that batch reach the parent first.
+    src = ProcessSource(functools.partial(SlowToReport, J, port=0))
+    try:
+        assert src.port > 0 and src.num_joints == J
+    finally:
+        src.close()
 
 
 def test_the_token_rule_holds_in_the_process():

@@ -209,15 +209,17 @@ def _serve(build, max_frames: int, flush_s: float, *, inbox, outbox, ready) -> N
     # After the build, which loads the IK's BLAS libraries: on small matrices more threads only
     # add jitter, and idle OpenBLAS threads spin, taking a core from the loop after each frame.
     threadpool_limits(1)
+    human = hasattr(source, "latest_human_w")
+    # `ready` first: the parent takes the outbox's first message as the ready one, and the
+    # forwarder's first batch (its counters are always new) would otherwise race it there.
+    ready(
+        {"host": source.host, "port": source.port, "num_joints": source.num_joints, "human": human}
+    )
     stop = threading.Event()
     forwarder = threading.Thread(
         target=_forward, args=(source, outbox, stop, max_frames, flush_s), daemon=True
     )
     forwarder.start()
-    human = hasattr(source, "latest_human_w")
-    ready(
-        {"host": source.host, "port": source.port, "num_joints": source.num_joints, "human": human}
-    )
     while inbox.get() is not None:
         pass
     source.close()
