@@ -128,10 +128,20 @@ def retract(
         r = float(r_safe)
         fired = m2 > r * r  # r * r, not r ** 2: huge radii give inf, not OverflowError
     # Where it fires M^2 > R^2 >= 0, so the ratio is finite; elsewhere z_star is discarded.
-    ratio = torch.rsqrt(m2.clamp_min(torch.finfo(m2.dtype).tiny)) * r
+    ratio = retraction_ratio(m2, r)
     z_star = torch.addcmul(mu_k, ratio, z_c - mu_k)
     z_out = torch.where(fired, z_star, z_in)
     return FilterResult(z_out, k.squeeze(-1), m2.squeeze(-1), fired.squeeze(-1))
+
+
+def retraction_ratio(m2: Tensor, r_safe: float | Tensor) -> Tensor:
+    """R / M of Eq. (4), the factor the retraction scales z_raw - mu by; finite for any M^2.
+
+    Args:
+        m2: Squared Mahalanobis radii, (...,).
+        r_safe: Safety radius, a float or a tensor broadcastable to m2.
+    """
+    return torch.rsqrt(m2.clamp_min(torch.finfo(m2.dtype).tiny)) * r_safe
 
 
 def mahalanobis_sq(z: Tensor, mu: Tensor, log_sigma: Tensor) -> Tensor:

@@ -114,18 +114,25 @@ def _with_toe(rng, toe_x: float, toe_z: float, tilt_deg: float, soles: int = 2) 
     return Merger(pts, normals, place, np.ones(len(pts), bool), FAR, AnnotateCfg())
 
 
-def test_a_toe_rest_on_the_top_takes_the_tops_normal(rng):
-    # 28 cm behind the soles (beyond the merge gap), leaning 18 degrees (beyond the merge
-    # angle and the level snap): alone it would be a tilted box of its own.
-    m = _with_toe(rng, -0.38, 0.30, 18.0)
+def _tilted_toe_made_level(m: Merger) -> list:
+    """Merged parts of `_with_toe`: the 8-point toe leans over 15 degrees, and after borrowing
+    both parts are level; returns the borrowed parts."""
     parts = merge_parts(_parts(m), m)
-    assert len(parts) == 2
     toe = next(p for p in parts if len(p.idx) == 8)
     assert np.degrees(np.arccos(toe.box.normal[2])) > 15.0
     fixed = borrow_normals(parts, m)
     assert len(fixed) == 2
     for p in fixed:
         np.testing.assert_allclose(p.box.normal, [0, 0, 1], atol=1e-9)
+    return fixed
+
+
+def test_a_toe_rest_on_the_top_takes_the_tops_normal(rng):
+    # 28 cm behind the soles (beyond the merge gap), leaning 18 degrees (beyond the merge
+    # angle and the level snap): alone it would be a tilted box of its own.
+    m = _with_toe(rng, -0.38, 0.30, 18.0)
+    assert len(merge_parts(_parts(m), m)) == 2
+    fixed = _tilted_toe_made_level(m)
     toe = next(p for p in fixed if len(p.idx) == 8)
     assert toe.box.top_center[2] == pytest.approx(m.points[toe.idx, 2].min())
 
@@ -152,13 +159,7 @@ def test_a_toe_rest_where_the_robot_dips_through_the_top_still_takes_its_normal(
     base = _with_toe(rng, -0.38, 0.30, 18.0)
     sole = (np.array([[[-0.38, 0.0, 0.20]]]), np.array([[[-0.38, 0.0, 0.45]]]), np.array([0.01]))
     m = Merger(base.points, base.normals, base.place, base.feet, sole, base.cfg)
-    parts = merge_parts(_parts(m), m)
-    toe = next(p for p in parts if len(p.idx) == 8)
-    assert np.degrees(np.arccos(toe.box.normal[2])) > 15.0
-    fixed = borrow_normals(parts, m)
-    assert len(fixed) == 2
-    for p in fixed:
-        np.testing.assert_allclose(p.box.normal, [0, 0, 1], atol=1e-9)
+    fixed = _tilted_toe_made_level(m)
     boxes, _ = _expand(fixed, m, np.full(len(m.points), "left_ankle_roll_link"))
     assert len(boxes) == 1 and boxes[0].half_extents[0] > 0.1
 

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from bwm.controller import Controller
+from bwm.filter import retraction_ratio
 from bwm.model import BehaviorWorldModel, Critic, ModelCfg, action_log_prob, gmm_log_prob
 from bwm.model.encoder import masked_mean, reference_losses
 from bwm.model.mlp import MLPTracker
@@ -74,8 +75,8 @@ def filter_as_affine(
     Returns:
         (ratio (N,), offset (N, D)).
     """
-    r = torch.as_tensor(r_safe, dtype=z_raw.dtype, device=z_raw.device)
-    ratio = torch.where(fired, r * torch.rsqrt(m2.clamp_min(torch.finfo(m2.dtype).tiny)), 1.0)
+    r = r_safe.to(z_raw.dtype) if isinstance(r_safe, Tensor) else float(r_safe)
+    ratio = torch.where(fired, retraction_ratio(m2, r), 1.0)
     return ratio, z_filtered - ratio[:, None] * z_raw
 
 
