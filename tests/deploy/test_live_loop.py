@@ -149,7 +149,8 @@ def test_console_lines_set_r_safe(fed):
 def test_deployment_modules_do_not_import_the_training_stack():
     code = (
         "import sys, bwm.deploy.loop, bwm.deploy.sources, bwm.deploy.viewer, "
-        "bwm.deploy.render, bwm.deploy.console, bwm.cli.play; "
+        "bwm.deploy.render, bwm.deploy.console, bwm.deploy.onnx_controller, "
+        "bwm.eval.peers.runtime, bwm.cli.play; "
         "bad = [m for m in sys.modules if m.startswith(('bwm.train', 'tensorboard'))]; "
         "assert not bad, bad"
     )

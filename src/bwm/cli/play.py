@@ -35,10 +35,20 @@ class LiveOptions:
     compile: bool = False
     """Compile the step with torch.compile before the loop starts (about 25% less time per
     step on a CPU; the first compile takes 20-45 s)."""
+    runtime: Literal["torch", "onnx"] = "torch"
+    """What runs the step: "torch" (`bwm.controller.Controller`), or "onnx", the exported
+    step (`bwm export`) under ONNX Runtime (`bwm.deploy.onnx_controller`; `threads` intra-op
+    threads), exported from the checkpoint at start unless `onnx` names the file."""
+    onnx: Path | None = None
+    """With `--runtime onnx`: run this file written by `bwm export CKPT` instead of exporting."""
 
     def __post_init__(self) -> None:
         if self.threads < 1 or self.lookahead_frames < 0:
             raise ValueError("threads must be >= 1 and lookahead_frames >= 0")
+        if self.runtime == "onnx" and self.compile:
+            raise ValueError("--compile is for the torch runtime; --runtime onnx runs the export")
+        if self.onnx is not None and self.runtime != "onnx":
+            raise ValueError("--onnx needs --runtime onnx")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ValueError(f"duration_s must be positive, not {self.duration_s}")
         if self.rt_priority is not None and not 1 <= self.rt_priority <= 99:
@@ -84,11 +94,33 @@ def _setup(checkpoint: Path, live: LiveOptions):
     # One core for the whole loop: intra-op threads only add scheduling jitter at batch 1.
     torch.set_num_threads(live.threads)
     model = load_bwm(checkpoint)
+    if live.runtime == "onnx":
+        return _onnx_controller(checkpoint, model, live, plant.robot), plant
     controller = Controller(model, live.r_safe, compile=live.compile)
     if live.compile:
         print("compiling the step (20-45 s the first time, cached after)", flush=True)
         controller.warm_up()
     return controller, plant
+
+
+def _onnx_controller(checkpoint: Path, model, live: LiveOptions, robot):
+    """The step under ONNX Runtime: `live.onnx`, checked against the checkpoint, or exported."""
+    from bwm.deploy.onnx_controller import OnnxController
+
+    if live.onnx is None:
+        print("exporting the step to ONNX", flush=True)
+        controller = OnnxController.from_model(model, live.r_safe, threads=live.threads)
+    else:
+        controller = OnnxController(live.onnx, live.r_safe, threads=live.threads)
+        same = controller.metadata.get("joint_names") == list(robot.joint_names)
+        if not same or not controller.action_gap(model) < 1e-4:
+            raise BwmInputError(
+                live.onnx,
+                f"does not compute the step of {checkpoint} (other joints or weights)",
+                f"export it with `bwm export {checkpoint} --onnx FILE`",
+            )
+    controller.warm_up()
+    return controller
 
 
 def _loop_cfg(live: LiveOptions):
