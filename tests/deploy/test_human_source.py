@@ -120,8 +120,8 @@ def test_latency_probe_measures_polled_frames(source, capture):
     source.poll()
     probe(None)
     assert len(probe.spans_s) == 1
-    queued, polled, ended = probe.spans_s[0]
-    assert 0 < queued <= polled <= ended < 5.0  # in that order, by construction
+    queued, polled, target, ended = probe.spans_s[0]
+    assert 0 < queued <= polled <= target == ended < 5.0  # no loop: both end at the call
 
 
 def test_serve_source_human_drives_the_policy(

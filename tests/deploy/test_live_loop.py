@@ -157,6 +157,32 @@ def test_deployment_modules_do_not_import_the_training_stack():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
+def test_latency_probe_ends_at_the_pd_target_before_a_slow_physics(fed, monkeypatch):
+    import time
+
+    import numpy as np
+
+    from bwm.deploy.human_source import LatencyProbe
+    from bwm.deploy.timing import STAGES
+
+    loop, src, feed = fed
+    probe = LatencyProbe(src, loop.log)
+    loop.observers.append(probe)
+    physics = loop.plant.step
+    monkeypatch.setattr(loop.plant, "step", lambda q: (time.sleep(0.05), physics(q)))
+    for _ in range(14):
+        feed()
+        loop.step()
+    assert loop.mode is LoopMode.RUNNING and len(probe.spans_s) == 14
+    spans = np.array(probe.spans_s)
+    assert (spans[:, 0] > 0).all() and (spans[:, 0] <= spans[:, 1]).all()
+    assert (spans[:, 1] <= spans[:, 2]).all()  # polled before the step's PD target
+    physics_s = loop.log.stage_s[:14, STAGES.index("physics")]
+    assert (physics_s >= 0.05).all()
+    np.testing.assert_allclose(spans[:, 3] - spans[:, 2], physics_s, rtol=0, atol=1e-9)
+    assert probe.latencies_s == spans[:, 2].tolist()
+
+
 def test_a_short_stall_rebuilds_the_lookahead(fed):
     loop, _src, feed = fed
     feed(11)

@@ -140,4 +140,4 @@ def test_human_frames_are_retargeted_in_the_process(g1, capture):  # noqa: F811
     got = np.stack([f.root_pos_w for f in frames])
     assert np.linalg.norm(got - motion.root_pos_w, axis=-1)[5:].max() < 0.02
     assert len(probe.spans_s) == len(kp)
-    assert all(0 < q <= p <= e for q, p, e in probe.spans_s)  # in that order, by construction
+    assert all(0 < q <= p <= t == e for q, p, t, e in probe.spans_s)  # no loop: both at the call

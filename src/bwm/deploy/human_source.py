@@ -18,7 +18,8 @@ connection starts a new stream: the retargeter is reset and starts again from th
 pose.
 
 `LatencyProbe`, a loop observer, measures how long a frame (human or robot) takes from
-arriving to the first PD target computed with it in the reference window.
+arriving to the first PD target computed with it in the reference window (and to the end of
+that step, after its physics).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +36,9 @@ from bwm.retarget.config import RetargetConfig, default_config
 from bwm.retarget.ik import Retargeter
 from bwm.retarget.skeleton import SKELETONS, Skeleton, skeleton_from_names
 from bwm.robots.base import Robot
+
+if TYPE_CHECKING:  # the stream process imports this module, and no torch
+    from bwm.deploy.timing import StepLog
 
 MAX_HUMAN_JOINTS = 128
 """Largest skeleton a message may declare."""
@@ -169,28 +174,41 @@ class HumanSource(WebSocketSource):
 
 
 class LatencyProbe:
-    """Loop observer: how long each frame took from arriving to the end of the step using it.
+    """Loop observer: how long each frame took from arriving to the PD target of its first step.
 
-    Three spans per frame, in seconds: arrival to its robot frame queued (parsing, and
-    retargeting for a human frame), to the loop polling it (waiting for the next control
-    tick), and to the end of that step. The step's end is after its PD target and its physics
-    step (the plant), so the last span is an upper bound on arrival-to-PD-target; the
-    reference's designed look-ahead (a frame is played `lookahead_frames` later) is not in it.
+    Four spans per frame, in seconds: arrival to its robot frame queued (parsing, and
+    retargeting for a human frame), to the loop polling it (waiting for the step), to that
+    step's PD target (the end of its `pd` stage, before the physics: the latency the control
+    period bounds), and to the end of that step (after the plant's physics substeps). The last
+    two are the loop's own stage marks (`StepLog.target_s`, `StepLog.end_s`). The reference's
+    designed look-ahead (a frame is played `lookahead_frames` later) is in none of them.
     """
 
-    def __init__(self, source) -> None:
-        """Measure the frames `source` (any source with `polled_arrivals`) hands the loop."""
-        self.source = source
-        self.spans_s: list[tuple[float, float, float]] = []
-        """(to queued, to polled, to step end) per frame."""
+    def __init__(self, source, log: StepLog | None = None) -> None:
+        """Measure the frames `source` hands the loop whose step log is `log`.
+
+        Args:
+            source: Any source with `polled_arrivals`.
+            log: The loop's `StepLog` (`LiveLoop.log`); None for a probe called by hand
+                outside a loop, whose last two spans then both end at the call.
+        """
+        self.source, self.log = source, log
+        self.spans_s: list[tuple[float, float, float, float]] = []
+        """(to queued, to polled, to PD target, to step end) per frame."""
 
     @property
     def latencies_s(self) -> list[float]:
-        """Arrival to the end of the step, per frame."""
+        """Arrival to the PD target, per frame."""
         return [s[2] for s in self.spans_s]
 
     def __call__(self, snap) -> None:
         """Record the frames polled by the step that just ended."""
-        now = time.perf_counter()
-        self.spans_s += [(q - a, p - a, now - a) for a, q, p in self.source.polled_arrivals]
+        log = self.log
+        if log is None or log.count == 0:
+            target = end = time.perf_counter()
+        else:
+            row = (log.count - 1) % log.capacity
+            target, end = float(log.target_s[row]), float(log.end_s[row])
+        arrivals = self.source.polled_arrivals
+        self.spans_s += [(q - a, p - a, target - a, end - a) for a, q, p in arrivals]
         self.source.polled_arrivals = []

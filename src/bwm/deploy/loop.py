@@ -277,7 +277,7 @@ class LiveLoop:
         if self.mode is not LoopMode.STOPPED:
             self.plant.step(targets)
         t.append(time.perf_counter())
-        log.stage_s[row] = np.diff(t)
+        log.record_stages(row, t)
         self._log_step(row, result)
         return row
 

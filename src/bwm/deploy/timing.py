@@ -61,6 +61,11 @@ class StepLog:
         """Allocate every column once."""
         self.capacity = capacity
         self.stage_s = np.zeros((capacity, len(STAGES)))
+        self.target_s = np.zeros(capacity)
+        """When the step's PD targets were ready (the end of `pd`, before `physics`),
+        perf_counter seconds."""
+        self.end_s = np.zeros(capacity)
+        """When the step ended (after `physics`), perf_counter seconds."""
         self.compute_s = np.zeros(capacity)
         self.wake_late_s = np.zeros(capacity)
         """How long after it was due the step began."""
@@ -83,6 +88,17 @@ class StepLog:
         r = self.count % self.capacity
         self.count += 1
         return r
+
+    def record_stages(self, row: int, marks_s: list[float]) -> None:
+        """Log a step's stage times from its perf_counter marks: its start, then each stage's end.
+
+        Args:
+            row: The step's row (`row()`).
+            marks_s: len(STAGES) + 1 times.
+        """
+        self.stage_s[row] = np.diff(marks_s)
+        self.target_s[row] = marks_s[STAGES.index("physics")]
+        self.end_s[row] = marks_s[-1]
 
     def last(self, n: int) -> slice | np.ndarray:
         """Row indices of the last `n` logged steps, oldest first."""
