@@ -10,18 +10,21 @@
   bwm's samples): mean keypoint distance over the 14 tracked links after aligning the start,
   per link, foot sliding in contact, floor and self-penetration of both;
 - serve latency (`--serve-s`): `bwm serve --source human` as it runs (the stream in its own
-  process, retargeting there) with a small untrained network (timing needs no skill), a
-  client streaming the capture at 50 Hz over the WebSocket; milliseconds from a frame's
-  arrival to the end of the first control step that has it in the reference window
-  (retargeting, queueing until the loop polls, the step), for human frames and, as the
-  baseline, the robot frames they retarget to, for each tick mode of `--tick` (arrival ticks,
-  the phase-locked clock, the fixed clock; `bwm.deploy.tick`);
+  process, retargeting there) with an untrained network of `--model-preset` (timing needs no
+  skill), a client streaming the capture at 50 Hz over the WebSocket; milliseconds from a
+  frame's arrival to the PD target of the first control step that has it in the reference
+  window (retargeting, queueing until the loop polls, the step up to its PD target), and to
+  that step's end (after the physics), for human frames and, as the baseline, the robot
+  frames they retarget to, for each tick mode of `--tick` (arrival ticks, the phase-locked
+  clock, the fixed clock; `bwm.deploy.tick`) and each step runtime of `--runtime` (the torch
+  controller, the exported step under ONNX Runtime), the runtimes alternated run by run;
 - `--picture PNG`: both retargets side by side at a few instants (MuJoCo offscreen render),
   the scaled human keypoints drawn as dots on ours.
 
 Usage: python benchmarks/retarget.py --human sub3_largebox_003.pt --height-m 1.941
        [--reference ~/.cache/bwm/samples/raw/sub3_largebox_003_mj.npz] [--picture out.png]
-       [--serve-s 30] [--tick arrival phase clock] [--serve-only]
+       [--serve-s 30] [--tick arrival phase clock] [--runtime torch onnx] [--serve-only]
+       [--model-preset cpu-small|paper]
 """
 
 from __future__ import annotations
@@ -130,15 +133,32 @@ TICKS = ("arrival", "phase", "clock")
 """Tick modes the serve latency runs compare (`bwm.deploy.tick.TickMode` values)."""
 
 
-def serve_latency(human, height_m: float, seconds: float, ticks=TICKS) -> dict:
+RUNTIMES = ("torch", "onnx")
+"""What runs the policy step (`bwm serve --runtime`)."""
+
+
+def serve_latency(
+    human,
+    height_m: float,
+    seconds: float,
+    ticks=TICKS,
+    runtimes=RUNTIMES,
+    preset: str = "cpu-small",
+) -> dict:
     """`bwm serve --source human` in-process, streamed the capture as human frames and, as the
     baseline, as the robot frames it retargets to: milliseconds from a frame's arrival to the
-    end of the control step that first has it in the reference window."""
+    PD target of the control step that first has it in the reference window, and to its end;
+    one run per tick, stream and runtime (the runtimes alternated)."""
     import torch
 
+    from bwm.deploy.export import export_onnx
+    from bwm.model import BehaviorWorldModel
+    from bwm.model.config import MODEL_PRESETS
     from bwm.retarget.skeleton import ALL_KEYPOINTS
 
     torch.set_num_threads(1)
+    torch.manual_seed(0)
+    model = BehaviorWorldModel(MODEL_PRESETS[preset]()).eval()  # timing needs no skill
     robot = get_robot("g1")
     frames = _ping_pong(_at_50hz(human), int(seconds * 50))
     rt = Retargeter(robot, default_config(), human_height_m=height_m, fps=50.0)
@@ -159,10 +179,25 @@ def serve_latency(human, height_m: float, seconds: float, ticks=TICKS) -> dict:
                            "root_quat": q[3:7].tolist(),
                            "joint_pos": q[rm.joint_qpos_adr].tolist()})  # fmt: skip
     runs = {}
-    for tick in ticks:
-        for kind, msgs in (("human", human_msgs), ("robot", robot_msgs)):
-            runs[f"{kind} frames, {tick} tick"] = _serve_run(robot, height_m, msgs, seconds, tick)
+    with tempfile.TemporaryDirectory() as tmp:
+        onnx = export_onnx(model, Path(tmp) / "step.onnx", {}) if "onnx" in runtimes else None
+        for tick in ticks:
+            for kind, msgs in (("human", human_msgs), ("robot", robot_msgs)):
+                for runtime in runtimes:
+                    step = _controller(model, onnx if runtime == "onnx" else None)
+                    run = _serve_run(robot, height_m, msgs, seconds, tick, step)
+                    runs[f"{kind} frames, {tick} tick, {runtime}"] = run
     return runs
+
+
+def _controller(model, onnx: Path | None):
+    """The torch controller, or the exported step under ONNX Runtime (`onnx`), warmed up."""
+    from bwm.controller import Controller
+    from bwm.deploy.onnx_controller import OnnxController
+
+    ctrl = Controller(model, 3.0) if onnx is None else OnnxController(onnx, 3.0, threads=1)
+    ctrl.warm_up()
+    return ctrl
 
 
 def _ping_pong(frames: np.ndarray, n: int) -> np.ndarray:
@@ -190,30 +225,26 @@ CLIENT_HZ = 50.25
 its phase against the tick sweeps the whole 20 ms every 4 s, so a run sees every phase."""
 
 
-def _serve_run(robot, height_m: float, messages: list[dict], seconds: float, tick: str) -> dict:
+def _serve_run(
+    robot, height_m: float, messages: list[dict], seconds: float, tick: str, controller
+) -> dict:
     import json
     import subprocess
     import sys
 
-    import torch
-
-    from bwm.controller import Controller
     from bwm.deploy.human_source import LatencyProbe
     from bwm.deploy.loop import LiveLoop, LoopCfg
     from bwm.deploy.plant import SimPlant
     from bwm.deploy.stream_process import ProcessSource, human_source
     from bwm.deploy.tick import TickCfg, TickMode
-    from bwm.model import BehaviorWorldModel
-    from bwm.model.config import bwm_cpu_small
 
-    torch.manual_seed(0)
-    model = BehaviorWorldModel(bwm_cpu_small()).eval()  # timing needs no skill
     plant = SimPlant(robot)
     plant.set_pose(plant.stand_qpos())
     source = ProcessSource(human_source(robot.name, human_height_m=height_m, port=0))
-    probe = LatencyProbe(source)
     cfg = LoopCfg(max_duration_s=seconds, tick=TickCfg(mode=TickMode(tick)))
-    loop = LiveLoop(Controller(model, 3.0), source, plant, cfg, [probe])
+    loop = LiveLoop(controller, source, plant, cfg)
+    probe = LatencyProbe(source, loop.log)
+    loop.observers.append(probe)
     assert loop.tick_mode.value == tick
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -226,13 +257,15 @@ def _serve_run(robot, height_m: float, messages: list[dict], seconds: float, tic
     loop.close()
     plant.close()
     spans_ms = 1e3 * np.array(probe.spans_s[50:])  # after the loop's warm-up
-    lat_ms = spans_ms[:, 2]
+    lat_ms, end_ms = spans_ms[:, 2], spans_ms[:, 3]
     period_ms = 1e3 * loop.log.period_s[cfg.warmup_steps : loop.log.count]
     return {
         "periods_ms": f"{period_ms.min():.1f}-{period_ms.max():.1f}",
         "frames": len(lat_ms),
         "p50_ms": np.median(lat_ms),
         "p99_ms": np.percentile(lat_ms, 99),
+        "end_p50_ms": np.median(end_ms),
+        "end_p99_ms": np.percentile(end_ms, 99),
         "queued_p50_ms": np.median(spans_ms[:, 0]),
         "queued_p99_ms": np.percentile(spans_ms[:, 0], 99),
         "polled_p50_ms": np.median(spans_ms[:, 1]),
@@ -308,6 +341,10 @@ def main() -> None:
     ap.add_argument("--serve-s", type=float, default=8.0, help="serve latency run (0: skip)")
     ap.add_argument("--tick", nargs="+", choices=TICKS, default=list(TICKS),
                     help="tick modes of the serve latency runs")  # fmt: skip
+    ap.add_argument("--runtime", nargs="+", choices=RUNTIMES, default=["torch"],
+                    help="step runtimes of the serve latency runs (alternated)")  # fmt: skip
+    ap.add_argument("--model-preset", choices=("cpu-small", "paper"), default="cpu-small",
+                    help="network size of the serve latency runs (untrained)")  # fmt: skip
     ap.add_argument("--serve-only", action="store_true", help="skip speed and throughput")
     args = ap.parse_args()
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") else None
@@ -324,7 +361,10 @@ def main() -> None:
         if args.serve_s > 0:
             if cores is not None:  # the loop, the stream's thread and the client: all cores
                 os.sched_setaffinity(0, cores)
-            _print_serve(serve_latency(human, height, args.serve_s, args.tick), args.tick)
+            lat = serve_latency(
+                human, height, args.serve_s, args.tick, args.runtime, args.model_preset
+            )
+            _print_serve(lat, args.tick, args.runtime)
         if args.reference is not None:
             ours, ref, rows, link_rows = quality(human, height, args.reference)
             print(markdown_table(["measure", "bwm (causal)", "reference"], rows))
@@ -349,14 +389,15 @@ def _speed_and_throughput(args, human, height: float) -> None:
     ))  # fmt: skip
 
 
-def _print_serve(lat: dict, ticks) -> None:
+def _print_serve(lat: dict, ticks, runtimes) -> None:
     header = [
-        "stream",
+        "stream, tick, step runtime",
         "frames",
         "to queued p50 / p99 (ms)",
         "to polled p50 / p99 (ms)",
-        "to step end p50 (ms)",
-        "p99 (ms)",
+        "to PD target p50 (ms)",
+        "to PD target p99 (ms)",
+        "to step end p50 / p99 (ms)",
         "periods (ms)",
         "rejected",
         "loop overruns",
@@ -369,6 +410,7 @@ def _print_serve(lat: dict, ticks) -> None:
             f"{r['polled_p50_ms']:.1f} / {r['polled_p99_ms']:.1f}",
             f"{r['p50_ms']:.1f}",
             f"{r['p99_ms']:.1f}",
+            f"{r['end_p50_ms']:.1f} / {r['end_p99_ms']:.1f}",
             r["periods_ms"],
             r["rejected"] or "none",
             r["overruns"],
@@ -376,9 +418,16 @@ def _print_serve(lat: dict, ticks) -> None:
         for kind, r in lat.items()
     ]
     print(markdown_table(header, rows))
+    print("to PD target: arrival to the PD target of the first step with the frame in its window")
+    print("(the 20 ms goal's quantity); to step end: the same step's end, after its physics")
     for tick in ticks:
-        human, robot = lat[f"human frames, {tick} tick"], lat[f"robot frames, {tick} tick"]
-        print(f"human / robot frames, {tick} tick, p50: {human['p50_ms'] / robot['p50_ms']:.2f}")
+        for rt in runtimes:
+            human, robot = (
+                lat[f"human frames, {tick} tick, {rt}"],
+                lat[f"robot frames, {tick} tick, {rt}"],
+            )
+            ratio = human["p50_ms"] / robot["p50_ms"]
+            print(f"human / robot frames, {tick} tick, {rt}, to PD target p50: {ratio:.2f}")
 
 
 if __name__ == "__main__":
