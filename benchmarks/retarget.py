@@ -10,18 +10,21 @@
   bwm's samples): mean keypoint distance over the 14 tracked links after aligning the start,
   per link, foot sliding in contact, floor and self-penetration of both;
 - serve latency (`--serve-s`): `bwm serve --source human` as it runs (the stream in its own
-  process, retargeting there) with a small untrained network (timing needs no skill), a
-  client streaming the capture at 50 Hz over the WebSocket; milliseconds from a frame's
-  arrival to the end of the first control step that has it in the reference window
-  (retargeting, queueing until the loop polls, the step), for human frames and, as the
-  baseline, the robot frames they retarget to, for each tick mode of `--tick` (arrival ticks,
-  the phase-locked clock, the fixed clock; `bwm.deploy.tick`);
+  process, retargeting there) with an untrained network of `--model-preset` (timing needs no
+  skill), a client streaming the capture at 50 Hz over the WebSocket; milliseconds from a
+  frame's arrival to the PD target of the first control step that has it in the reference
+  window (retargeting, queueing until the loop polls, the step up to its PD target), and to
+  that step's end (after the physics), for human frames and, as the baseline, the robot
+  frames they retarget to, for each tick mode of `--tick` (arrival ticks, the phase-locked
+  clock, the fixed clock; `bwm.deploy.tick`) and each step runtime of `--runtime` (the torch
+  controller, the exported step under ONNX Runtime), the runtimes alternated run by run;
 - `--picture PNG`: both retargets side by side at a few instants (MuJoCo offscreen render),
   the scaled human keypoints drawn as dots on ours.
 
 Usage: python benchmarks/retarget.py --human sub3_largebox_003.pt --height-m 1.941
        [--reference ~/.cache/bwm/samples/raw/sub3_largebox_003_mj.npz] [--picture out.png]
-       [--serve-s 30] [--tick arrival phase clock] [--serve-only]
+       [--serve-s 30] [--tick arrival phase clock] [--runtime torch onnx] [--serve-only]
+       [--model-preset cpu-small|paper]
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from bwm.retarget.quality import clip_quality, keypoint_distance_m, per_link_dis
 from bwm.retarget.readers import read_human
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
+from serve_latency import RUNTIMES, TICKS, print_serve, serve_latency  # beside this file
 
 
 def speed(human, height_m: float, repeats: int) -> dict:
@@ -116,132 +120,6 @@ def quality(human, height_m: float, reference: Path):
     return ours, ref, rows, link_rows
 
 
-def _at_50hz(human) -> np.ndarray:
-    """The capture's keypoints linearly interpolated to 50 Hz, (T', K, 3)."""
-    kp = human.keypoints_w
-    t_in = np.arange(len(kp)) / human.fps
-    t_out = np.arange(0.0, t_in[-1], 0.02)
-    flat = kp.reshape(len(kp), -1)
-    cols = [np.interp(t_out, t_in, flat[:, c]) for c in range(flat.shape[1])]
-    return np.stack(cols, axis=1).reshape(len(t_out), *kp.shape[1:])
-
-
-TICKS = ("arrival", "phase", "clock")
-"""Tick modes the serve latency runs compare (`bwm.deploy.tick.TickMode` values)."""
-
-
-def serve_latency(human, height_m: float, seconds: float, ticks=TICKS) -> dict:
-    """`bwm serve --source human` in-process, streamed the capture as human frames and, as the
-    baseline, as the robot frames it retargets to: milliseconds from a frame's arrival to the
-    end of the control step that first has it in the reference window."""
-    import torch
-
-    from bwm.retarget.skeleton import ALL_KEYPOINTS
-
-    torch.set_num_threads(1)
-    robot = get_robot("g1")
-    frames = _ping_pong(_at_50hz(human), int(seconds * 50))
-    rt = Retargeter(robot, default_config(), human_height_m=height_m, fps=50.0)
-    rm = rt.rm
-    human_msgs, robot_msgs = [], []
-    for i, kp in enumerate(frames):
-        human_msgs.append(
-            {
-                "type": "human_frame",
-                "seq": i,
-                "t": i * 0.02,
-                "joints": list(ALL_KEYPOINTS),
-                "positions": [None if np.isnan(p).any() else p.tolist() for p in kp],
-            }
-        )
-        q = rt.step(kp, i * 0.02).qpos
-        robot_msgs.append({"type": "frame", "seq": i, "root_pos": q[:3].tolist(),
-                           "root_quat": q[3:7].tolist(),
-                           "joint_pos": q[rm.joint_qpos_adr].tolist()})  # fmt: skip
-    runs = {}
-    for tick in ticks:
-        for kind, msgs in (("human", human_msgs), ("robot", robot_msgs)):
-            runs[f"{kind} frames, {tick} tick"] = _serve_run(robot, height_m, msgs, seconds, tick)
-    return runs
-
-
-def _ping_pong(frames: np.ndarray, n: int) -> np.ndarray:
-    """`n` frames going forwards and backwards through `frames` (no jump at the ends)."""
-    period = 2 * (len(frames) - 1)
-    i = np.arange(n) % period
-    return frames[np.where(i < len(frames), i, period - i)]
-
-
-CLIENT = """
-import sys, time
-from websockets.sync.client import connect
-url, path, hz = sys.argv[1], sys.argv[2], float(sys.argv[3])
-lines = open(path).read().splitlines()
-with connect(url) as ws:
-    start = time.perf_counter()
-    for i, line in enumerate(lines):
-        ws.send(line)
-        time.sleep(max(0.0, start + (i + 1) / hz - time.perf_counter()))
-"""
-"""The streaming client: its own process, as a rig is, sending one message per 1 / hz."""
-
-CLIENT_HZ = 50.25
-"""The client's clock runs 0.5 % fast against the loop's, as an unsynchronised rig's may (less):
-its phase against the tick sweeps the whole 20 ms every 4 s, so a run sees every phase."""
-
-
-def _serve_run(robot, height_m: float, messages: list[dict], seconds: float, tick: str) -> dict:
-    import json
-    import subprocess
-    import sys
-
-    import torch
-
-    from bwm.controller import Controller
-    from bwm.deploy.human_source import LatencyProbe
-    from bwm.deploy.loop import LiveLoop, LoopCfg
-    from bwm.deploy.plant import SimPlant
-    from bwm.deploy.stream_process import ProcessSource, human_source
-    from bwm.deploy.tick import TickCfg, TickMode
-    from bwm.model import BehaviorWorldModel
-    from bwm.model.config import bwm_cpu_small
-
-    torch.manual_seed(0)
-    model = BehaviorWorldModel(bwm_cpu_small()).eval()  # timing needs no skill
-    plant = SimPlant(robot)
-    plant.set_pose(plant.stand_qpos())
-    source = ProcessSource(human_source(robot.name, human_height_m=height_m, port=0))
-    probe = LatencyProbe(source)
-    cfg = LoopCfg(max_duration_s=seconds, tick=TickCfg(mode=TickMode(tick)))
-    loop = LiveLoop(Controller(model, 3.0), source, plant, cfg, [probe])
-    assert loop.tick_mode.value == tick
-
-    with tempfile.TemporaryDirectory() as tmp:
-        lines = Path(tmp) / "messages.jsonl"
-        lines.write_text("".join(json.dumps(m) + "\n" for m in messages))
-        argv = [sys.executable, "-c", CLIENT, source.url, str(lines), str(CLIENT_HZ)]
-        client = subprocess.Popen(argv)
-        report = loop.run()
-        client.wait(timeout=30)
-    loop.close()
-    plant.close()
-    spans_ms = 1e3 * np.array(probe.spans_s[50:])  # after the loop's warm-up
-    lat_ms = spans_ms[:, 2]
-    period_ms = 1e3 * loop.log.period_s[cfg.warmup_steps : loop.log.count]
-    return {
-        "periods_ms": f"{period_ms.min():.1f}-{period_ms.max():.1f}",
-        "frames": len(lat_ms),
-        "p50_ms": np.median(lat_ms),
-        "p99_ms": np.percentile(lat_ms, 99),
-        "queued_p50_ms": np.median(spans_ms[:, 0]),
-        "queued_p99_ms": np.percentile(spans_ms[:, 0], 99),
-        "polled_p50_ms": np.median(spans_ms[:, 1]),
-        "polled_p99_ms": np.percentile(spans_ms[:, 1], 99),
-        "rejected": dict(source.stats.rejected),
-        "overruns": report.overruns_after_warmup,
-    }
-
-
 def picture(ours, ref, human, height_m: float, out: Path, times_s=(0.5, 2.0, 3.5, 5.0)) -> None:
     """Ours (top, with the scaled human keypoints) and the reference (bottom) at `times_s`."""
     import imageio.v2 as imageio
@@ -308,6 +186,10 @@ def main() -> None:
     ap.add_argument("--serve-s", type=float, default=8.0, help="serve latency run (0: skip)")
     ap.add_argument("--tick", nargs="+", choices=TICKS, default=list(TICKS),
                     help="tick modes of the serve latency runs")  # fmt: skip
+    ap.add_argument("--runtime", nargs="+", choices=RUNTIMES, default=["torch"],
+                    help="step runtimes of the serve latency runs (alternated)")  # fmt: skip
+    ap.add_argument("--model-preset", choices=("cpu-small", "paper"), default="cpu-small",
+                    help="network size of the serve latency runs (untrained)")  # fmt: skip
     ap.add_argument("--serve-only", action="store_true", help="skip speed and throughput")
     args = ap.parse_args()
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") else None
@@ -324,7 +206,10 @@ def main() -> None:
         if args.serve_s > 0:
             if cores is not None:  # the loop, the stream's thread and the client: all cores
                 os.sched_setaffinity(0, cores)
-            _print_serve(serve_latency(human, height, args.serve_s, args.tick), args.tick)
+            lat = serve_latency(
+                human, height, args.serve_s, args.tick, args.runtime, args.model_preset
+            )
+            print_serve(lat, args.tick, args.runtime)
         if args.reference is not None:
             ours, ref, rows, link_rows = quality(human, height, args.reference)
             print(markdown_table(["measure", "bwm (causal)", "reference"], rows))
@@ -347,38 +232,6 @@ def _speed_and_throughput(args, human, height: float) -> None:
         ["frames", "retargeter (frames/s/worker)", "file pipeline (frames/s/worker)"],
         [[th["frames"], f"{th['retarget_fps']:.0f}", f"{th['file_fps']:.0f}"]],
     ))  # fmt: skip
-
-
-def _print_serve(lat: dict, ticks) -> None:
-    header = [
-        "stream",
-        "frames",
-        "to queued p50 / p99 (ms)",
-        "to polled p50 / p99 (ms)",
-        "to step end p50 (ms)",
-        "p99 (ms)",
-        "periods (ms)",
-        "rejected",
-        "loop overruns",
-    ]
-    rows = [
-        [
-            kind,
-            r["frames"],
-            f"{r['queued_p50_ms']:.1f} / {r['queued_p99_ms']:.1f}",
-            f"{r['polled_p50_ms']:.1f} / {r['polled_p99_ms']:.1f}",
-            f"{r['p50_ms']:.1f}",
-            f"{r['p99_ms']:.1f}",
-            r["periods_ms"],
-            r["rejected"] or "none",
-            r["overruns"],
-        ]
-        for kind, r in lat.items()
-    ]
-    print(markdown_table(header, rows))
-    for tick in ticks:
-        human, robot = lat[f"human frames, {tick} tick"], lat[f"robot frames, {tick} tick"]
-        print(f"human / robot frames, {tick} tick, p50: {human['p50_ms'] / robot['p50_ms']:.2f}")
 
 
 if __name__ == "__main__":
