@@ -40,3 +40,34 @@ def test_import_skips_a_bad_clip_and_keeps_the_rest(g1, g1_model, tmp_path, caps
     assert main(["motion", "import", *files, "--out", str(out)]) == 1
     assert "1 of 2 imported" in capsys.readouterr().out
     assert (out / "good.npz").is_file() and (out / "manifest.json").is_file()
+
+
+def test_augment_adds_mirrors_and_speeds_and_skips_a_bad_clip(g1, g1_model, tmp_path, capsys):
+    from bwm.motion.augment import mirror
+    from bwm.motion.corpus import load_corpus
+
+    src = tmp_path / "src"
+    write_npz(src / "turn.npz", standing_motion(g1, num_frames=61), g1_model)
+    write_npz(src / "walk.npz", standing_motion(g1, num_frames=61), g1_model)
+    np.savez(src / "broken.npz", joint_pos=np.zeros((3, 36)))
+    assert (
+        main(["motion", "import", str(src / "turn.npz"), str(src / "walk.npz"), "--out", str(src)])
+        == 0
+    )
+    (src / "turn.npz").replace(src / "keep.npz")
+    (src / "broken.npz").replace(src / "turn.npz")  # the manifest's turn clip is now unreadable
+    write_npz(src / "turn2.npz", standing_motion(g1, num_frames=61), g1_model)
+    assert main(["motion", "import", str(src / "turn2.npz"), "--out", str(src)]) == 0
+    out = tmp_path / "aug"
+    argv = ["motion", "augment", str(src / "manifest.json"), "--out", str(out)]
+    assert main([*argv, "--speeds", "2", "--speed-match", "turn"]) == 1
+    assert "skipped" in capsys.readouterr().out
+    corpus = load_corpus(out / "manifest.json")
+    names = [c.name for c in corpus.clips]
+    assert names == ["turn", "walk", "turn2", "walk__mirror", "turn2__mirror", "turn2__x2",
+                     "turn2__x2__mirror"]  # fmt: skip
+    fast = corpus.clips[names.index("turn2__x2")]
+    assert fast.num_frames == 31 and abs(fast.duration_s - 0.6) < 1e-9
+    mirrored = read_motion(corpus.path(corpus.clips[3].motion), g1.joint_names)
+    expected = mirror(read_motion(src / "walk.npz", g1.joint_names))
+    np.testing.assert_allclose(mirrored.joint_pos, expected.joint_pos, atol=1e-6)

@@ -49,6 +49,9 @@ register_command("play", "bwm.cli.play", "play", "Run the policy live at 50 Hz o
 register_command("serve", "bwm.cli.play", "serve", "Drive the policy from a WebSocket stream.")
 register_command("motion import", "bwm.cli.motion", "import_", "Import motion files into a corpus.")
 register_command(
+    "motion augment", "bwm.cli.motion", "augment", "Add mirrored and time-scaled clips to a corpus."
+)
+register_command(
     "checkpoint upgrade", "bwm.cli.checkpoint", "upgrade", "Convert an old pickled checkpoint."
 )
 register_command("annotate", "bwm.cli.annotate", "annotate", "Annotate clips with terrain boxes.")

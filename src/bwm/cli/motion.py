@@ -6,6 +6,7 @@ from pathlib import Path
 
 from bwm.cli.report import CLIP_COLUMNS, clip_row
 from bwm.errors import BwmInputError
+from bwm.motion.augment import mirror, time_scaled
 from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
 from bwm.motion.io import read_motion, write_motion
 from bwm.motion.kinematics import forward_kinematics
@@ -100,4 +101,64 @@ def import_(files: list[Path], /, out: Path, robot: str = "g1", csv_fps: float =
         )
     save_corpus(corpus, manifest)
     print(f"{len(files) - failed} of {len(files)} imported into {manifest}")
+    return 1 if failed else 0
+
+
+def augment(
+    manifest: Path,
+    /,
+    out: Path,
+    mirror_clips: bool = True,
+    speeds: tuple[float, ...] = (),
+    speed_match: tuple[str, ...] = (),
+) -> int:
+    """Write a corpus of the clips of `manifest` plus their mirror images and time-scaled copies.
+
+    Flat clips without terrain get a left-right mirror image (`bwm.motion.augment.mirror`) and,
+    where their name contains one of `speed_match` (every clip if none is given), a copy played
+    at each of `speeds` (and its mirror image). Clips with terrain are kept as they are, not
+    augmented. The new manifest lists the original clips first (absolute paths), then the new
+    ones, in the order of the originals; one unreadable clip is reported and skipped.
+
+    Args:
+        manifest: Corpus manifest to augment (it is not changed).
+        out: Folder for the new clips (`clips/`) and `manifest.json`.
+        mirror_clips: Add each clip's mirror image.
+        speeds: Playback speeds of the time-scaled copies (e.g. 0.75 1.5).
+        speed_match: Name substrings of the clips that get time-scaled copies.
+    """
+    corpus = load_corpus(manifest).absolute()
+    rm = RobotModel.build(get_robot(corpus.robot))
+    new, failed = [], 0
+    for clip in corpus.clips:
+        if clip.label not in (None, "flat") or clip.terrain:
+            continue
+        try:
+            motion = read_motion(corpus.path(clip.motion), rm.robot.joint_names)
+        except BwmInputError as exc:
+            failed += 1
+            print(f"skipped {exc}")
+            continue
+        variants = [mirror(motion)] if mirror_clips else []
+        if not speed_match or any(part in clip.name for part in speed_match):
+            for speed in speeds:
+                scaled = time_scaled(motion, speed)
+                variants += [scaled, mirror(scaled)] if mirror_clips else [scaled]
+        for v in variants:
+            path = out / "clips" / f"{v.name}.npz"
+            write_motion(path, v, rm)
+            how = v.meta.get("augmented", "") + (
+                f" x{v.meta['speed']:g}" if "speed" in v.meta else ""
+            )
+            new.append(
+                ClipEntry(
+                    name=v.name, motion=str(path), num_frames=v.num_frames,
+                    duration_s=v.duration_s, label=clip.label,
+                    source=f"{clip.source} ({how.strip()})",
+                )
+            )  # fmt: skip
+    save_corpus(
+        Corpus(root=out, robot=corpus.robot, clips=corpus.clips + tuple(new)), out / "manifest.json"
+    )
+    print(f"{len(corpus.clips)} clips + {len(new)} new -> {out / 'manifest.json'}")
     return 1 if failed else 0
