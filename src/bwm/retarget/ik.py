@@ -17,10 +17,6 @@ from dataclasses import dataclass
 import mink
 import mujoco
 import numpy as np
-from mink.limits.collision_avoidance_limit import (
-    CollisionAvoidanceLimit,
-    compute_contact_normal_jacobian,
-)
 
 from bwm.retarget.checks import FrameChecker
 from bwm.retarget.config import (
@@ -30,13 +26,17 @@ from bwm.retarget.config import (
     RetargetConfig,
 )
 from bwm.retarget.contact import SIDES, FootLock
+from bwm.retarget.qp import FloorLimit, RetargetQP, SelfCollisionLimit
 from bwm.retarget.skeleton import ALL_KEYPOINTS, HAND_KEYPOINTS
-from bwm.retarget.targets import ORIENTED_LINKS, calibration, flatten, triads
+from bwm.retarget.targets import ORIENTED_LINKS, calibration, flatten, link_frames, triads
 from bwm.retarget.tasks import OrientationsTask, PointsTask
 from bwm.robots.base import Robot
 from bwm.robots.model import RobotModel, build_spec
 
 _K = {name: i for i, name in enumerate(ALL_KEYPOINTS)}
+_ANKLES = np.array([_K[f"{s}_ankle"] for s in SIDES])
+_TOES = np.array([_K[f"{s}_toe"] for s in SIDES])
+_HANDS = np.array([_K[k] for k in HAND_KEYPOINTS])
 
 
 def _site(name: str) -> str:
@@ -54,56 +54,6 @@ def build_retarget_model(robot: Robot) -> RobotModel:
                 name=_site(f"{side}_sole{i}"), pos=list(offset)
             )
     return RobotModel(robot, spec.compile())
-
-
-class FloorLimit(mink.Limit):
-    """Sites stay above z = margin: -J_z dq <= gain * (z - margin), one row per site."""
-
-    def __init__(self, model: mujoco.MjModel, site_ids: np.ndarray, margin_m: float) -> None:
-        self.model, self.site_ids, self.margin_m, self.gain = model, site_ids, margin_m, 0.9
-        self._jac = np.zeros((3, model.nv))
-
-    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
-        """Linearised floor rows for every sole site."""
-        data = configuration.data
-        rows = np.empty((len(self.site_ids), self.model.nv))
-        for r, sid in enumerate(self.site_ids):
-            mujoco.mj_jacSite(self.model, data, self._jac, None, int(sid))
-            rows[r] = -self._jac[2]
-        h = self.gain * (data.site_xpos[self.site_ids, 2] - self.margin_m)
-        return mink.Constraint(G=rows, h=h)
-
-
-class SelfCollisionLimit(CollisionAvoidanceLimit):
-    """mink's collision avoidance with its bound in displacement units, pushing overlaps apart.
-
-    mink divides the distance bound by dt although the QP variable is a displacement, which
-    at 30-50 Hz lets geoms close 25-50 times their gap in one step, and it only stops an
-    existing overlap from deepening. Here the bound is gain * (distance - margin) metres,
-    negative for an overlap, so each iteration also removes part of any overlap (at most
-    `MAX_PUSH_M`, which keeps the QP feasible next to the joint limits).
-    """
-
-    MAX_PUSH_M = 0.01
-
-    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
-        """One row per geom pair within the detection distance."""
-        model, data = self.model, configuration.data
-        h = np.full(self.max_num_contacts, np.inf)
-        rows = np.zeros((self.max_num_contacts, model.nv))
-        distmax = self.collision_detection_distance
-        for idx in self._broadphase_survivors(data):
-            g1, g2 = self.geom_id_pairs[idx]
-            dist = mujoco.mj_geomDistance(model, data, g1, g2, distmax, self._fromto)
-            if abs(dist - distmax) < 1e-12:
-                continue
-            row = compute_contact_normal_jacobian(
-                model, data, g1, g2, self._fromto, self._normal, self._jac1, self._jac2
-            )
-            gap = max(dist - self.minimum_distance_from_collisions, -self.MAX_PUSH_M)
-            h[idx] = self.gain * gap
-            rows[idx] = (-1.0 if dist >= 0 else 1.0) * row
-        return mink.Constraint(G=rows, h=h)
 
 
 @dataclass(frozen=True)
@@ -204,6 +154,9 @@ class Retargeter:
             )
         )
         self._kp_site_ids = np.array([m.site(_site(k)).id for k in ALL_KEYPOINTS])
+        self.qp = RetargetQP(
+            self.conf, self.tasks, self.limits, damping=1e-4, solver=self.config.solver
+        )
 
     def _calibrate(self) -> None:
         """Triad calibrations and the flat-foot geometry, from the robot's zero pose."""
@@ -216,6 +169,7 @@ class Retargeter:
             for k, b in ORIENTED_LINKS.items()
         }
         self.calib = calibration(kp, rot)
+        self._calib_stack = np.stack([self.calib[k] for k in ORIENTED_LINKS])
         sole_z = data.xpos[self.model.body("left_ankle_roll_link").id, 2] + FOOT_SOLE_POINTS[0][2]
         self._flat_ankle_height_m = kp[_K["left_ankle"], 2] - sole_z
         # Toe relative to ankle of a flat foot heading along +x, in the world frame.
@@ -270,13 +224,11 @@ class Retargeter:
 
     def _solve(self, dt_s: float) -> np.ndarray:
         """One IK velocity; without self-collision avoidance if that makes the QP infeasible."""
-        for limits in (self.limits, self.limits[:-1]):
-            try:
-                return mink.solve_ik(
-                    self.conf, self.tasks, dt_s, self.config.solver, damping=1e-4, limits=limits
-                )
-            except mink.NoSolutionFound:
-                self.num_fallbacks += 1
+        for with_collisions in (True, False):
+            v = self.qp.solve(dt_s, with_last_limit=with_collisions)
+            if v is not None:
+                return v
+            self.num_fallbacks += 1
         return np.zeros(self.model.nv)
 
     def _initialise(self, kp: np.ndarray) -> None:
@@ -289,11 +241,10 @@ class Retargeter:
         self.conf.update(q)
 
     def _set_targets(self, kp: np.ndarray, dt_s: float) -> None:
-        tri = triads(kp)
-        rots = np.stack([tri[k] @ self.calib[k] for k in self._rot_names])
+        rots = link_frames(kp) @ self._calib_stack
         points = kp[self._pos_idx]
-        ankles = kp[[_K[f"{s}_ankle"] for s in SIDES]]
-        toes = kp[[_K[f"{s}_toe"] for s in SIDES]]
+        ankles = kp[_ANKLES]
+        toes = kp[_TOES]
         started = self.feet.update(toes, ankles, dt_s)
         pos_cost = self._pos_cost.copy()
         rot_cost = self._rot_cost.copy()
@@ -311,7 +262,7 @@ class Retargeter:
                 rots[self._foot_rows[i]] = heading
                 pos_cost[self._ankle_rows[i]] *= 2.0
                 rot_cost[self._foot_rows[i]] = self.config.weights.foot_orientation_contact
-        if np.isnan(kp[[_K[k] for k in HAND_KEYPOINTS]]).any():
+        if np.isnan(kp[_HANDS]).any():
             rot_cost[self._hand_rows] = 0.0
         self.points.targets_w = points
         self.points.set_costs(pos_cost)

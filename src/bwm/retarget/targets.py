@@ -99,6 +99,42 @@ def triads(kp: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+# Keypoint indices of the hints, per side: (left, right) hip and shoulder; (toe, ankle) and
+# (index, pinky, wrist) of the left, then the right foot and hand.
+_LEFT_RIGHT = np.array([[_K[f"left_{n}"], _K[f"right_{n}"]] for n in ("hip", "shoulder")]).T
+_FEET = np.array([[_K[f"{s}_toe"], _K[f"{s}_ankle"]] for s in ("left", "right")])
+_HANDS = np.array(
+    [[_K[f"{s}_{n}"] for n in ("index", "pinky", "wrist")] for s in ("left", "right")]
+)
+
+
+def link_frames(kp: np.ndarray) -> np.ndarray:
+    """`triads` stacked in `ORIENTED_LINKS` order, (..., 6, 3, 3): the same numbers, batched.
+
+    Every frame is an orthonormalised pair of hints (primary axis first, then z); the pelvis
+    and torso have y as the primary axis, feet and hands x.
+    """
+    hint = np.empty((*kp.shape[:-2], 6, 3))
+    z_hint = np.empty_like(hint)
+    hint[..., :2, :] = kp[..., _LEFT_RIGHT[0], :] - kp[..., _LEFT_RIGHT[1], :]
+    hint[..., 2:4, :] = kp[..., _FEET[:, 0], :] - kp[..., _FEET[:, 1], :]
+    index, pinky = kp[..., _HANDS[:, 0], :], kp[..., _HANDS[:, 1], :]
+    hint[..., 4:, :] = 0.5 * (index + pinky) - kp[..., _HANDS[:, 2], :]
+    z_hint[..., 0, :] = _p(kp, "pelvis") - 0.5 * (_p(kp, "left_hip") + _p(kp, "right_hip"))
+    z_hint[..., 1, :] = _p(kp, "neck") - _p(kp, "spine")
+    z_hint[..., 2:4, :] = _UP
+    z_hint[..., 4:, :] = index - pinky
+    a = _unit(hint)
+    z = _unit(z_hint - np.sum(z_hint * a, -1, keepdims=True) * a)
+    out = np.empty((*kp.shape[:-2], 6, 3, 3))
+    out[..., :2, :, 0] = _cross(a[..., :2, :], z[..., :2, :])
+    out[..., :2, :, 1] = a[..., :2, :]
+    out[..., 2:, :, 0] = a[..., 2:, :]
+    out[..., 2:, :, 1] = _cross(z[..., 2:, :], a[..., 2:, :])
+    out[..., :, :, 2] = z
+    return out
+
+
 def flatten(rot: np.ndarray) -> np.ndarray:
     """Keep only the heading of `rot` (..., 3, 3): the yaw rotation of its x axis."""
     return frame_from_x_z(rot[..., :, 0] * np.array([1.0, 1.0, 0.0]) + [_EPS, 0.0, 0.0], _UP)

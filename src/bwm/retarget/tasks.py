@@ -14,14 +14,16 @@ import mink
 import mujoco
 import numpy as np
 
+_SKEW_PLUS = np.array([7, 2, 3])
+_SKEW_MINUS = np.array([5, 6, 1])
+
 
 def rotation_vector(rot: np.ndarray) -> np.ndarray:
     """Axis times angle of rotation matrices (N, 3, 3) -> (N, 3), angles in [0, pi)."""
-    trace = np.trace(rot, axis1=-2, axis2=-1)
+    r = rot.reshape(-1, 9)
+    trace = r[:, 0] + r[:, 4] + r[:, 8]
     angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
-    skew = np.stack(
-        [rot[:, 2, 1] - rot[:, 1, 2], rot[:, 0, 2] - rot[:, 2, 0], rot[:, 1, 0] - rot[:, 0, 1]], -1
-    )
+    skew = r[:, _SKEW_PLUS] - r[:, _SKEW_MINUS]  # (R21 - R12, R02 - R20, R10 - R01)
     sin = np.sin(angle)
     # angle / (2 sin angle) -> 1/2 as angle -> 0; near pi the axis is ill-defined (held at pi-).
     factor = np.where(sin > 1e-6, angle / np.maximum(2.0 * sin, 1e-12), 0.5)
@@ -36,6 +38,7 @@ class PointsTask(mink.Task):
         self.targets_w = np.zeros((len(self.site_ids), 3))
         super().__init__(cost=np.repeat(np.asarray(costs, dtype=np.float64), 3), gain=1.0)
         self._jac = np.zeros((3 * len(self.site_ids), model.nv))
+        self._blocks = [(self._jac[3 * i : 3 * i + 3], int(s)) for i, s in enumerate(site_ids)]
 
     def set_costs(self, costs: np.ndarray) -> None:
         """Per-site costs (N,)."""
@@ -47,10 +50,9 @@ class PointsTask(mink.Task):
 
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked translational site Jacobians (3N, nv)."""
-        for i, sid in enumerate(self.site_ids):
-            mujoco.mj_jacSite(
-                self.model, configuration.data, self._jac[3 * i : 3 * i + 3], None, int(sid)
-            )
+        model, data = self.model, configuration.data
+        for rows, sid in self._blocks:
+            mujoco.mj_jacSite(model, data, rows, None, sid)
         return self._jac
 
 
@@ -62,6 +64,7 @@ class OrientationsTask(mink.Task):
         self.targets_w = np.tile(np.eye(3), (len(self.body_ids), 1, 1))
         super().__init__(cost=np.repeat(np.asarray(costs, dtype=np.float64), 3), gain=1.0)
         self._jac = np.zeros((3 * len(self.body_ids), model.nv))
+        self._blocks = [(self._jac[3 * i : 3 * i + 3], int(b)) for i, b in enumerate(body_ids)]
 
     def set_costs(self, costs: np.ndarray) -> None:
         """Per-body costs (N,)."""
@@ -74,8 +77,7 @@ class OrientationsTask(mink.Task):
 
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked rotational body Jacobians in the world frame (3N, nv)."""
-        for i, bid in enumerate(self.body_ids):
-            mujoco.mj_jacBody(
-                self.model, configuration.data, None, self._jac[3 * i : 3 * i + 3], int(bid)
-            )
+        model, data = self.model, configuration.data
+        for rows, bid in self._blocks:
+            mujoco.mj_jacBody(model, data, None, rows, bid)
         return self._jac

@@ -1,0 +1,227 @@
+"""The retargeter's limits and its quadratic program, assembled in place each IK iteration.
+
+`mink.solve_ik` rebuilds the whole QP per call: it allocates and stacks every task's weighted
+Jacobian, builds each limit's rows from scratch (the joint-range and joint-speed rows are
+constant matrices, rebuilt every time), wraps the result in a qpsolvers problem and checks the
+configuration against its limits. On a frame of 3 iterations that Python overhead is most of
+the time. `RetargetQP` computes the same objective and constraints (same arithmetic, same row
+order) into buffers allocated once and hands them to DAQP directly (or to any other qpsolvers
+solver), so its solution is the one `mink.solve_ik` returns.
+"""
+
+from __future__ import annotations
+
+from ctypes import c_int
+
+import daqp
+import mink
+import mujoco
+import numpy as np
+import qpsolvers
+from mink.limits.collision_avoidance_limit import CollisionAvoidanceLimit
+
+
+class FloorLimit(mink.Limit):
+    """Sites stay above z = margin: -J_z dq <= gain * (z - margin), one row per site."""
+
+    def __init__(self, model: mujoco.MjModel, site_ids: np.ndarray, margin_m: float) -> None:
+        self.model, self.site_ids, self.margin_m, self.gain = model, site_ids, margin_m, 0.9
+        self._ids = [int(s) for s in site_ids]
+        self._jac = np.zeros((len(self._ids), 3, model.nv))
+
+    @property
+    def num_rows(self) -> int:
+        """Rows of G (one per site)."""
+        return len(self._ids)
+
+    def fill(self, data: mujoco.MjData, G: np.ndarray, h: np.ndarray) -> None:
+        """Write the rows into G (num_rows, nv) and h (num_rows,)."""
+        jac = self._jac
+        for r, sid in enumerate(self._ids):
+            mujoco.mj_jacSite(self.model, data, jac[r], None, sid)
+        np.negative(jac[:, 2], out=G)
+        np.multiply(self.gain, data.site_xpos[self.site_ids, 2] - self.margin_m, out=h)
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
+        """Linearised floor rows for every sole site."""
+        G, h = np.empty((self.num_rows, self.model.nv)), np.empty(self.num_rows)
+        self.fill(configuration.data, G, h)
+        return mink.Constraint(G=G, h=h)
+
+
+class SelfCollisionLimit(CollisionAvoidanceLimit):
+    """mink's collision avoidance with its bound in displacement units, pushing overlaps apart.
+
+    mink divides the distance bound by dt although the QP variable is a displacement, which
+    at 30-50 Hz lets geoms close 25-50 times their gap in one step, and it only stops an
+    existing overlap from deepening. Here the bound is gain * (distance - margin) metres,
+    negative for an overlap, so each iteration also removes part of any overlap (at most
+    `MAX_PUSH_M`, which keeps the QP feasible next to the joint limits). Pairs whose bounding
+    spheres are farther apart than the detection distance are skipped before MuJoCo's distance
+    query (mink's broadphase); their rows stay empty (G = 0, h = inf).
+    """
+
+    MAX_PUSH_M = 0.01
+
+    def __init__(self, model: mujoco.MjModel, geom_pairs, **kwargs) -> None:
+        super().__init__(model, geom_pairs, **kwargs)
+        self._pairs = [(int(a), int(b)) for a, b in self.geom_id_pairs]
+        self._bodies = [
+            (int(model.geom_bodyid[a]), int(model.geom_bodyid[b])) for a, b in self._pairs
+        ]
+        # All of the retargeter's geoms have bounding spheres: one vectorised sphere test.
+        self._spheres_only = not (self._pg_idx.size or self._keep_idx.size)
+        bound = self._ss_rsum + self.collision_detection_distance
+        self._bound_sq = bound * bound
+
+    @property
+    def num_rows(self) -> int:
+        """Rows of G (one per geom pair)."""
+        return self.max_num_contacts
+
+    def _survivors(self, data: mujoco.MjData) -> list[int]:
+        if not self._spheres_only:
+            return self._broadphase_survivors(data).tolist()
+        xpos = data.geom_xpos
+        diff = xpos[self._ss_g1] - xpos[self._ss_g2]
+        dist_sq = np.einsum("ij,ij->i", diff, diff)
+        return self._ss_idx[dist_sq <= self._bound_sq].tolist()
+
+    def fill(self, data: mujoco.MjData, G: np.ndarray, h: np.ndarray) -> None:
+        """Write one row per geom pair within the detection distance into G and h."""
+        model = self.model
+        G.fill(0.0)
+        h.fill(np.inf)
+        distmax, fromto, normal = self.collision_detection_distance, self._fromto, self._normal
+        jac1, jac2 = self._jac1, self._jac2
+        for idx in self._survivors(data):
+            g1, g2 = self._pairs[idx]
+            dist = mujoco.mj_geomDistance(model, data, g1, g2, distmax, fromto)
+            if abs(dist - distmax) < 1e-12:
+                continue
+            # mink's compute_contact_normal_jacobian, inlined.
+            normal[:] = fromto[3:] - fromto[:3]
+            mujoco.mju_normalize3(normal)
+            b1, b2 = self._bodies[idx]
+            mujoco.mj_jac(model, data, jac2, None, fromto[3:], b2)
+            mujoco.mj_jac(model, data, jac1, None, fromto[:3], b1)
+            jac2 -= jac1
+            row = normal @ jac2
+            gap = max(dist - self.minimum_distance_from_collisions, -self.MAX_PUSH_M)
+            h[idx] = self.gain * gap
+            G[idx] = (-1.0 if dist >= 0 else 1.0) * row
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
+        """One row per geom pair within the detection distance."""
+        G, h = np.empty((self.num_rows, self.model.nv)), np.empty(self.num_rows)
+        self.fill(configuration.data, G, h)
+        return mink.Constraint(G=G, h=h)
+
+
+class RetargetQP:
+    """`mink.solve_ik`'s QP for fixed tasks and limits, built into preallocated buffers.
+
+    Tasks: any `mink.Task` (error and Jacobian asked each iteration; a `PostureTask`'s
+    Jacobian is constant and taken once). Limits, in order: `mink.ConfigurationLimit` (hinge
+    and slide joints), `mink.VelocityLimit`, then limits with `num_rows` and `fill` (the
+    floor and self-collision limits above); the last limit can be left out of a solve.
+    """
+
+    def __init__(
+        self,
+        configuration: mink.Configuration,
+        tasks: list[mink.Task],
+        limits: list[mink.Limit],
+        *,
+        damping: float,
+        solver: str,
+    ) -> None:
+        self.conf, self.tasks, self.limits = configuration, tasks, limits
+        self.damping, self.solver = damping, solver
+        model = configuration.model
+        self.nv = nv = model.nv
+        sizes = [t.cost.shape[0] for t in tasks]
+        self._task_rows = np.cumsum([0, *sizes])
+        self._W = np.zeros((self._task_rows[-1], nv))
+        self._e = np.zeros(self._task_rows[-1])
+        self._const_jac = [
+            t.compute_jacobian(configuration) if isinstance(t, mink.PostureTask) else None
+            for t in tasks
+        ]
+        rows = []
+        for limit in limits:
+            if isinstance(limit, mink.ConfigurationLimit):
+                if len(limit._ball_qposadr) or limit.projection_matrix is None:
+                    raise ValueError("ball joints or no limited joint: not supported")
+                rows.append(2 * len(limit.indices))
+            elif isinstance(limit, mink.VelocityLimit):
+                rows.append(2 * len(limit.indices))
+            else:
+                rows.append(limit.num_rows)
+        self._limit_rows = np.cumsum([0, *rows])
+        m = self._limit_rows[-1]
+        self._G, self._h = np.zeros((m, nv)), np.zeros(m)
+        for limit, a in zip(limits, self._limit_rows[:-1], strict=True):
+            if isinstance(limit, (mink.ConfigurationLimit, mink.VelocityLimit)):
+                n = len(limit.indices)
+                self._G[a : a + n] = limit.projection_matrix
+                self._G[a + n : a + 2 * n] = -limit.projection_matrix
+        self._blower = np.full(m, -1e30)
+        self._sense = np.zeros(m, dtype=c_int)
+        self._dq = np.empty(nv)
+
+    def _objective(self) -> tuple[np.ndarray, np.ndarray]:
+        conf, W, e, rows = self.conf, self._W, self._e, self._task_rows
+        mu_total = 0.0
+        for i, task in enumerate(self.tasks):
+            a, b = rows[i], rows[i + 1]
+            jac = self._const_jac[i]
+            if jac is None:
+                jac = task.compute_jacobian(conf)
+            np.multiply(task.cost[:, None], jac, out=W[a:b])
+            np.multiply(task.cost, -task.gain * task.compute_error(conf), out=e[a:b])
+            if task.lm_damping:
+                mu_total += task.lm_damping * float(e[a:b] @ e[a:b])
+        H = W.T @ W
+        c = -(e @ W)
+        H.flat[:: self.nv + 1] += self.damping + mu_total
+        return H, c
+
+    def _inequalities(self, dt: float) -> None:
+        conf, G, h, rows = self.conf, self._G, self._h, self._limit_rows
+        model, q, dq = conf.model, conf.q, self._dq
+        for i, limit in enumerate(self.limits):
+            a, b = rows[i], rows[i + 1]
+            if isinstance(limit, mink.ConfigurationLimit):
+                n = len(limit.indices)
+                mujoco.mj_differentiatePos(m=model, qvel=dq, dt=1.0, qpos1=q, qpos2=limit.upper)
+                h[a : a + n] = limit.gain * dq[limit.indices]
+                mujoco.mj_differentiatePos(m=model, qvel=dq, dt=1.0, qpos1=limit.lower, qpos2=q)
+                h[a + n : b] = limit.gain * dq[limit.indices]
+            elif isinstance(limit, mink.VelocityLimit):
+                n = len(limit.indices)
+                h[a : a + n] = dt * limit.limit
+                h[a + n : b] = dt * limit.limit
+            else:
+                limit.fill(conf.data, G[a:b], h[a:b])
+
+    def solve(self, dt: float, *, with_last_limit: bool = True) -> np.ndarray | None:
+        """The IK velocity for one iteration of length dt, or None if the QP is infeasible.
+
+        Args:
+            dt: Iteration time step, seconds (the velocity limit's rows scale with it).
+            with_last_limit: False leaves the last limit's rows out (same objective).
+        """
+        H, c = self._objective()
+        self._inequalities(dt)
+        m = self._limit_rows[-1 if with_last_limit else -2]
+        G, h = self._G[:m], self._h[:m]
+        if self.solver == "daqp":
+            x, _, exitflag, _ = daqp.solve(H, c, G, h, self._blower[:m], self._sense[:m])
+            if exitflag <= 0:
+                return None
+        else:
+            x = qpsolvers.solve_qp(H, c, G, h, solver=self.solver)
+            if x is None:
+                return None
+        return x / dt
