@@ -20,6 +20,8 @@ import numpy as np
 import qpsolvers
 from mink.limits.collision_avoidance_limit import CollisionAvoidanceLimit
 
+_FIXED_ROWS = (mink.ConfigurationLimit, mink.VelocityLimit)
+
 
 class FloorLimit(mink.Limit):
     """Sites stay above z = margin: -J_z dq <= gain * (z - margin), one row per site."""
@@ -34,13 +36,14 @@ class FloorLimit(mink.Limit):
         """Rows of G (one per site)."""
         return len(self._ids)
 
-    def fill(self, data: mujoco.MjData, G: np.ndarray, h: np.ndarray) -> None:
-        """Write the rows into G (num_rows, nv) and h (num_rows,)."""
+    def fill(self, data: mujoco.MjData, G: np.ndarray, h: np.ndarray) -> int:
+        """Write the rows into G (num_rows, nv) and h (num_rows,); returns num_rows."""
         jac = self._jac
         for r, sid in enumerate(self._ids):
             mujoco.mj_jacSite(self.model, data, jac[r], None, sid)
         np.negative(jac[:, 2], out=G)
         np.multiply(self.gain, data.site_xpos[self.site_ids, 2] - self.margin_m, out=h)
+        return len(self._ids)
 
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
         """Linearised floor rows for every sole site."""
@@ -58,7 +61,8 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
     negative for an overlap, so each iteration also removes part of any overlap (at most
     `MAX_PUSH_M`, which keeps the QP feasible next to the joint limits). Pairs whose bounding
     spheres are farther apart than the detection distance are skipped before MuJoCo's distance
-    query (mink's broadphase); their rows stay empty (G = 0, h = inf).
+    query (mink's broadphase), and only pairs within the detection distance get a row (mink
+    keeps a row per pair, G = 0 and h = inf for the others: rows that cannot bind).
     """
 
     MAX_PUSH_M = 0.01
@@ -76,7 +80,7 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
 
     @property
     def num_rows(self) -> int:
-        """Rows of G (one per geom pair)."""
+        """Most rows of G (one per geom pair)."""
         return self.max_num_contacts
 
     def _survivors(self, data: mujoco.MjData) -> list[int]:
@@ -87,11 +91,9 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
         dist_sq = np.einsum("ij,ij->i", diff, diff)
         return self._ss_idx[dist_sq <= self._bound_sq].tolist()
 
-    def fill(self, data: mujoco.MjData, G: np.ndarray, h: np.ndarray) -> None:
-        """Write one row per geom pair within the detection distance into G and h."""
-        model = self.model
-        G.fill(0.0)
-        h.fill(np.inf)
+    def fill(self, data: mujoco.MjData, G: np.ndarray, h: np.ndarray) -> int:
+        """Rows of the pairs within the detection distance, in pair order; returns how many."""
+        model, k = self.model, 0
         distmax, fromto, normal = self.collision_detection_distance, self._fromto, self._normal
         jac1, jac2 = self._jac1, self._jac2
         for idx in self._survivors(data):
@@ -108,14 +110,16 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
             jac2 -= jac1
             row = normal @ jac2
             gap = max(dist - self.minimum_distance_from_collisions, -self.MAX_PUSH_M)
-            h[idx] = self.gain * gap
-            G[idx] = (-1.0 if dist >= 0 else 1.0) * row
+            h[k] = self.gain * gap
+            G[k] = (-1.0 if dist >= 0 else 1.0) * row
+            k += 1
+        return k
 
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
         """One row per geom pair within the detection distance."""
         G, h = np.empty((self.num_rows, self.model.nv)), np.empty(self.num_rows)
-        self.fill(configuration.data, G, h)
-        return mink.Constraint(G=G, h=h)
+        k = self.fill(configuration.data, G, h)
+        return mink.Constraint(G=G[:k], h=h[:k])
 
 
 class RetargetQP:
@@ -123,8 +127,9 @@ class RetargetQP:
 
     Tasks: any `mink.Task` (error and Jacobian asked each iteration; a `PostureTask`'s
     Jacobian is constant and taken once). Limits, in order: `mink.ConfigurationLimit` (hinge
-    and slide joints), `mink.VelocityLimit`, then limits with `num_rows` and `fill` (the
-    floor and self-collision limits above); the last limit can be left out of a solve.
+    and slide joints), `mink.VelocityLimit`, then limits with `num_rows` (the most rows) and
+    `fill` (writes them, returns how many: the floor and self-collision limits above), the
+    rows of all limits stacked without gaps; the last limit can be left out of a solve.
     """
 
     def __init__(
@@ -148,7 +153,9 @@ class RetargetQP:
             t.compute_jacobian(configuration) if isinstance(t, mink.PostureTask) else None
             for t in tasks
         ]
-        rows = []
+        rows, fixed = [], [isinstance(x, _FIXED_ROWS) for x in limits]
+        if fixed != sorted(fixed, reverse=True):
+            raise ValueError("joint range and speed limits come before the others")
         for limit in limits:
             if isinstance(limit, mink.ConfigurationLimit):
                 if len(limit._ball_qposadr) or limit.projection_matrix is None:
@@ -162,7 +169,7 @@ class RetargetQP:
         m = self._limit_rows[-1]
         self._G, self._h = np.zeros((m, nv)), np.zeros(m)
         for limit, a in zip(limits, self._limit_rows[:-1], strict=True):
-            if isinstance(limit, (mink.ConfigurationLimit, mink.VelocityLimit)):
+            if isinstance(limit, _FIXED_ROWS):
                 n = len(limit.indices)
                 self._G[a : a + n] = limit.projection_matrix
                 self._G[a + n : a + 2 * n] = -limit.projection_matrix
@@ -187,23 +194,29 @@ class RetargetQP:
         H.flat[:: self.nv + 1] += self.damping + mu_total
         return H, c
 
-    def _inequalities(self, dt: float) -> None:
+    def _inequalities(self, dt: float) -> tuple[int, int]:
+        """Fill G and h; returns the rows without and with the last limit."""
         conf, G, h, rows = self.conf, self._G, self._h, self._limit_rows
         model, q, dq = conf.model, conf.q, self._dq
+        a = without_last = 0
         for i, limit in enumerate(self.limits):
-            a, b = rows[i], rows[i + 1]
+            without_last = a
             if isinstance(limit, mink.ConfigurationLimit):
                 n = len(limit.indices)
                 mujoco.mj_differentiatePos(m=model, qvel=dq, dt=1.0, qpos1=q, qpos2=limit.upper)
                 h[a : a + n] = limit.gain * dq[limit.indices]
                 mujoco.mj_differentiatePos(m=model, qvel=dq, dt=1.0, qpos1=limit.lower, qpos2=q)
-                h[a + n : b] = limit.gain * dq[limit.indices]
+                h[a + n : a + 2 * n] = limit.gain * dq[limit.indices]
+                a += 2 * n
             elif isinstance(limit, mink.VelocityLimit):
                 n = len(limit.indices)
                 h[a : a + n] = dt * limit.limit
-                h[a + n : b] = dt * limit.limit
+                h[a + n : a + 2 * n] = dt * limit.limit
+                a += 2 * n
             else:
-                limit.fill(conf.data, G[a:b], h[a:b])
+                n = rows[i + 1] - rows[i]
+                a += limit.fill(conf.data, G[a : a + n], h[a : a + n])
+        return without_last, a
 
     def solve(self, dt: float, *, with_last_limit: bool = True) -> np.ndarray | None:
         """The IK velocity for one iteration of length dt, or None if the QP is infeasible.
@@ -213,8 +226,8 @@ class RetargetQP:
             with_last_limit: False leaves the last limit's rows out (same objective).
         """
         H, c = self._objective()
-        self._inequalities(dt)
-        m = self._limit_rows[-1 if with_last_limit else -2]
+        without_last, m = self._inequalities(dt)
+        m = m if with_last_limit else without_last
         G, h = self._G[:m], self._h[:m]
         if self.solver == "daqp":
             x, _, exitflag, _ = daqp.solve(H, c, G, h, self._blower[:m], self._sense[:m])
