@@ -126,10 +126,15 @@ class RetargetQP:
     """`mink.solve_ik`'s QP for fixed tasks and limits, built into preallocated buffers.
 
     Tasks: any `mink.Task` (error and Jacobian asked each iteration; a `PostureTask`'s
-    Jacobian is constant and taken once). Limits, in order: `mink.ConfigurationLimit` (hinge
-    and slide joints), `mink.VelocityLimit`, then limits with `num_rows` (the most rows) and
-    `fill` (writes them, returns how many: the floor and self-collision limits above), the
-    rows of all limits stacked without gaps; the last limit can be left out of a solve.
+    Jacobian is constant and taken once). Limits: first any `mink.ConfigurationLimit` (hinge
+    and slide joints) and `mink.VelocityLimit`, then limits with `num_rows` (the most rows)
+    and `fill` (writes them, returns how many: the floor and self-collision limits above),
+    whose rows are stacked without gaps; the last of these can be left out of a solve.
+
+    The joint range and speed limits bound single coordinates of the displacement, so they
+    go to the solver as one pair of bounds per coordinate (the tighter of the two limits),
+    not as mink's four rows of G: the same feasible set and optimum, and DAQP handles
+    bounds far faster than general rows.
     """
 
     def __init__(
@@ -141,8 +146,7 @@ class RetargetQP:
         damping: float,
         solver: str,
     ) -> None:
-        self.conf, self.tasks, self.limits = configuration, tasks, limits
-        self.damping, self.solver = damping, solver
+        self.conf, self.tasks, self.damping, self.solver = configuration, tasks, damping, solver
         model = configuration.model
         self.nv = nv = model.nv
         sizes = [t.cost.shape[0] for t in tasks]
@@ -153,28 +157,21 @@ class RetargetQP:
             t.compute_jacobian(configuration) if isinstance(t, mink.PostureTask) else None
             for t in tasks
         ]
-        rows, fixed = [], [isinstance(x, _FIXED_ROWS) for x in limits]
+        fixed = [isinstance(x, _FIXED_ROWS) for x in limits]
         if fixed != sorted(fixed, reverse=True):
             raise ValueError("joint range and speed limits come before the others")
         for limit in limits:
-            if isinstance(limit, mink.ConfigurationLimit):
-                if len(limit._ball_qposadr) or limit.projection_matrix is None:
-                    raise ValueError("ball joints or no limited joint: not supported")
-                rows.append(2 * len(limit.indices))
-            elif isinstance(limit, mink.VelocityLimit):
-                rows.append(2 * len(limit.indices))
-            else:
-                rows.append(limit.num_rows)
-        self._limit_rows = np.cumsum([0, *rows])
-        m = self._limit_rows[-1]
-        self._G, self._h = np.zeros((m, nv)), np.zeros(m)
-        for limit, a in zip(limits, self._limit_rows[:-1], strict=True):
-            if isinstance(limit, _FIXED_ROWS):
-                n = len(limit.indices)
-                self._G[a : a + n] = limit.projection_matrix
-                self._G[a + n : a + 2 * n] = -limit.projection_matrix
-        self._blower = np.full(m, -1e30)
-        self._sense = np.zeros(m, dtype=c_int)
+            if isinstance(limit, mink.ConfigurationLimit) and (
+                len(limit._ball_qposadr) or limit.projection_matrix is None
+            ):
+                raise ValueError("ball joints or no limited joint: not supported")
+        self._bounds = [x for x in limits if isinstance(x, _FIXED_ROWS)]
+        self._rows = [x for x in limits if not isinstance(x, _FIXED_ROWS)]
+        m = sum(x.num_rows for x in self._rows)
+        self._G = np.zeros((m, nv))
+        # Bounds of the nv coordinates first, then the rows (DAQP's layout); 1e30 is no bound.
+        self._upper, self._lower = np.full(nv + m, 1e30), np.full(nv + m, -1e30)
+        self._sense = np.zeros(nv + m, dtype=c_int)
         self._dq = np.empty(nv)
 
     def _objective(self) -> tuple[np.ndarray, np.ndarray]:
@@ -194,28 +191,30 @@ class RetargetQP:
         H.flat[:: self.nv + 1] += self.damping + mu_total
         return H, c
 
-    def _inequalities(self, dt: float) -> tuple[int, int]:
-        """Fill G and h; returns the rows without and with the last limit."""
-        conf, G, h, rows = self.conf, self._G, self._h, self._limit_rows
-        model, q, dq = conf.model, conf.q, self._dq
-        a = without_last = 0
-        for i, limit in enumerate(self.limits):
-            without_last = a
+    def _constraints(self, dt: float) -> tuple[int, int]:
+        """Fill the bounds and the rows; returns the rows without and with the last limit."""
+        conf, nv, dq = self.conf, self.nv, self._dq
+        upper, lower = self._upper[:nv], self._lower[:nv]
+        upper.fill(1e30)
+        lower.fill(-1e30)
+        for limit in self._bounds:
+            idx = limit.indices
             if isinstance(limit, mink.ConfigurationLimit):
-                n = len(limit.indices)
-                mujoco.mj_differentiatePos(m=model, qvel=dq, dt=1.0, qpos1=q, qpos2=limit.upper)
-                h[a : a + n] = limit.gain * dq[limit.indices]
-                mujoco.mj_differentiatePos(m=model, qvel=dq, dt=1.0, qpos1=limit.lower, qpos2=q)
-                h[a + n : a + 2 * n] = limit.gain * dq[limit.indices]
-                a += 2 * n
-            elif isinstance(limit, mink.VelocityLimit):
-                n = len(limit.indices)
-                h[a : a + n] = dt * limit.limit
-                h[a + n : a + 2 * n] = dt * limit.limit
-                a += 2 * n
-            else:
-                n = rows[i + 1] - rows[i]
-                a += limit.fill(conf.data, G[a : a + n], h[a : a + n])
+                # mink's rows: dq <= gain (q_max - q), -dq <= gain (q - q_min).
+                q = conf.q
+                mujoco.mj_differentiatePos(conf.model, dq, 1.0, q, limit.upper)
+                hi = limit.gain * dq[idx]
+                mujoco.mj_differentiatePos(conf.model, dq, 1.0, limit.lower, q)
+                lo = -(limit.gain * dq[idx])
+            else:  # mink's rows: dq <= dt v_max, -dq <= dt v_max.
+                hi = dt * limit.limit
+                lo = -hi
+            upper[idx] = np.minimum(upper[idx], hi)
+            lower[idx] = np.maximum(lower[idx], lo)
+        a = without_last = 0
+        for limit in self._rows:
+            without_last, n = a, limit.num_rows
+            a += limit.fill(conf.data, self._G[a : a + n], self._upper[nv + a : nv + a + n])
         return without_last, a
 
     def solve(self, dt: float, *, with_last_limit: bool = True) -> np.ndarray | None:
@@ -223,18 +222,22 @@ class RetargetQP:
 
         Args:
             dt: Iteration time step, seconds (the velocity limit's rows scale with it).
-            with_last_limit: False leaves the last limit's rows out (same objective).
+            with_last_limit: False leaves the last row limit out (same objective).
         """
         H, c = self._objective()
-        without_last, m = self._inequalities(dt)
+        without_last, m = self._constraints(dt)
         m = m if with_last_limit else without_last
-        G, h = self._G[:m], self._h[:m]
+        G, k = self._G[:m], self.nv + m
+        upper, lower = self._upper[:k], self._lower[:k]
         if self.solver == "daqp":
-            x, _, exitflag, _ = daqp.solve(H, c, G, h, self._blower[:m], self._sense[:m])
+            x, _, exitflag, _ = daqp.solve(H, c, G, upper, lower, self._sense[:k])
             if exitflag <= 0:
                 return None
         else:
-            x = qpsolvers.solve_qp(H, c, G, h, solver=self.solver)
+            nv, inf = self.nv, np.inf
+            lb = np.where(lower[:nv] <= -1e30, -inf, lower[:nv])
+            ub = np.where(upper[:nv] >= 1e30, inf, upper[:nv])
+            x = qpsolvers.solve_qp(H, c, G, upper[nv:], lb=lb, ub=ub, solver=self.solver)
             if x is None:
                 return None
         return x / dt
