@@ -6,7 +6,8 @@ keypoint points and orientation tasks on pelvis, torso, feet and hands, then run
 iterations starting from the previous frame's solution. The QP keeps the joints inside their
 limits and their speeds under the motors', the soles above the floor (`FloorLimit`) and the
 arms off the legs and body (`SelfCollisionLimit`); a damping task and a weak pull towards the
-default pose keep the solution smooth and unique.
+default pose keep the solution smooth and unique. `qp.RetargetQP` builds and solves each
+iteration's QP (mink's formulation, assembled into buffers made once).
 Frame t reads frames <= t only, so the same object runs offline over a file and live.
 """
 
