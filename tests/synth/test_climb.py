@@ -10,9 +10,19 @@ import pytest
 
 from bwm.motion.kinematics import forward_kinematics
 from bwm.synth import make_clip
-from bwm.synth.climb import SETTLE_S, TALL_RANGE_M, foot_stance, tall_box
-from bwm.synth.climb_ik import HAND_SITES, KNEE_SITES, TOE_SITES, Effector, Move, climb_model
-from bwm.synth.plan import FPS, block, foot_shape
+from bwm.synth.climb import GAP_M, SETTLE_S, TALL_RANGE_M, foot_stance, perturb_plan, tall_box
+from bwm.synth.climb_ik import (
+    HAND_SITES,
+    KNEE_SITES,
+    TOE_SITES,
+    ClimbIkCfg,
+    Effector,
+    Move,
+    climb_model,
+    solve_climb,
+)
+from bwm.synth.noise import NoiseCfg, Sole
+from bwm.synth.plan import FPS, block, foot_shape, sole_capsules
 from bwm.terrain.annotate.geometry import geom_segments, robot_box_clearance
 
 TOLERANCE_M = 0.005
@@ -123,3 +133,41 @@ def test_plan_draws_within_its_ranges(g1_model):
         plan = tall_box(np.random.default_rng(seed), foot_shape(g1_model), g1_model)
         assert TALL_RANGE_M[0] <= plan.meta["height_m"] <= TALL_RANGE_M[1]
         assert 0.7 <= plan.meta["depth_m"] <= 0.9
+
+
+def test_noisy_placements_rest_on_their_support_at_the_lowest(g1_model):
+    # Heights drawn far below the support (2 cm spread, up to 5 cm): none ends more than
+    # GAP_M below its clean placement, the rest are spread as drawn.
+    cfg = NoiseCfg(height_sd_m=0.02, height_max_m=0.05, tilt_sd_deg=0.0, edge_prob=0.0)
+    plan = tall_box(np.random.default_rng(0), foot_shape(g1_model), g1_model)
+    noisy, _ = perturb_plan(plan, Sole(*sole_capsules(g1_model)), np.random.default_rng(1), cfg)
+    dz = np.array(
+        [
+            new.moves[i].end[2] - old.moves[i].end[2]
+            for old, new in zip(plan.effectors, noisy.effectors, strict=True)
+            for i in plan.contact_moves[old.frame]
+        ]
+    )
+    assert dz.min() >= -GAP_M - 1e-12
+    assert np.mean(np.isclose(dz, -GAP_M)) > 0.2 and dz.max() > 0.01
+
+
+def test_frame_steps_bound_the_change_between_frames(g1_model):
+    # A hand sent 40 cm away within one frame: unbounded, the IK gets most of the way at
+    # once; bounded, no joint turns by more than 0.05 rad and the root moves 1 cm at most
+    # per coordinate from one frame to the next.
+    box = block(0.5, 1.0, 0.4, 0.7)
+    t = 8
+    pelvis = (np.tile([0.0, 0.0, 0.75], (t, 1)), np.tile([1.0, 0, 0, 0], (t, 1)))
+    hand = Effector("left_hand_tip", "site", (Move(0.0, 1.0 / FPS, np.array([0.45, 0.45, 0.9])),))
+
+    def steps(cfg):
+        m = solve_climb(g1_model, (box,), (hand,), pelvis, pelvis[1], FPS, "t", cfg)
+        return np.abs(np.diff(m.joint_pos, axis=0)).max(), np.abs(
+            np.diff(m.root_pos_w, axis=0)
+        ).max()
+
+    free_joint, _ = steps(ClimbIkCfg())
+    joint, root = steps(ClimbIkCfg(frame_step_rad=0.05, frame_step_m=0.01))
+    assert free_joint > 0.2
+    assert joint <= 0.05 + 1e-9 and root <= 0.01 + 1e-6

@@ -254,7 +254,11 @@ def perturb_plan(
     Each move that ends on a support (floor or top) lands with the placement noise of the
     gait kinds (`noise.NoiseCfg`): the clip's offset plus a jitter along the support normal,
     an error along the heading and, for feet, a pitch and roll (a few on toe, heel or sole
-    edge) with the sole's lowest point, not the ankle, at the drawn height.
+    edge) with the sole's lowest point, not the ankle, at the drawn height. A height drawn
+    more than `GAP_M` below the clean placement rests on the support instead: the IK keeps
+    every geom out of the box, and a target inside it makes the IK strain against its
+    collision limit (the hands sank 8 mm in and the arms turned at full speed frame after
+    frame).
     """
     offset = float(rng.normal(cfg.clip_offset_mean_m, cfg.clip_offset_sd_m))
     level_drop = sole.drop(np.eye(3)[None])[0]
@@ -267,7 +271,7 @@ def perturb_plan(
                 raise ValueError("a contact move needs an end")
             end, quat = move.end.copy(), move.quat
             end[0] += p["shift"]
-            end[2] += p["dz"]
+            end[2] += max(p["dz"], -GAP_M)
             if quat is not None:
                 tilt = Rotation.from_quat(quat[[1, 2, 3, 0]]) * Rotation.from_euler("xy", p["tilt"])
                 quat = tilt.as_quat()[[3, 0, 1, 2]]

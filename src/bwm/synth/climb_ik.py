@@ -102,10 +102,19 @@ class ClimbIkCfg:
     contact_min_gap_m: float = 0.0
     """... and for the geoms of the scheduled bodies (negative: a noisy placement may sink
     into its support, as retargeted ones do)."""
+    frame_step_rad: float = float("inf")
+    """Largest change of any joint or root angle from one frame to the next ..."""
+    frame_step_m: float = float("inf")
+    """... and of the root position. Unbounded, the solution may jump between frames (a
+    shoulder turning by a radian, the root by 10-25 cm when a foot or toe leaves the top);
+    every solved frame is clear of the box, but a pose between two such frames is not, and a
+    recaptured clip interpolates between them."""
 
     def __post_init__(self) -> None:
         if self.max_iters < 1 or self.tol_m <= 0 or self.detect_m <= self.min_gap_m:
             raise ValueError("ClimbIkCfg needs max_iters >= 1, tol_m > 0, detect_m > min_gap_m")
+        if min(self.frame_step_rad, self.frame_step_m) <= 0:
+            raise ValueError("ClimbIkCfg needs positive frame steps")
 
 
 def _far_end(m: mujoco.MjModel, geom: int) -> np.ndarray:
@@ -233,6 +242,14 @@ class _Schedule:
         return cost > 0
 
 
+def _within(moved: np.ndarray, vel: np.ndarray, budget: np.ndarray) -> float:
+    """Largest scale in [0, 1] of `vel` that keeps `moved + scale * vel` within +-`budget`."""
+    room = np.maximum(budget - np.sign(vel) * moved, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(vel != 0, room / np.abs(vel), np.inf)
+    return float(min(1.0, scale.min()))
+
+
 def solve_climb(
     rm: RobotModel,
     boxes: tuple[Box, ...],
@@ -294,6 +311,9 @@ def solve_climb(
         )
     tasks = [s.task for s in schedules] + [root, torso, posture]
     qpos = np.empty((len(pelvis_pos), model.nq))
+    # Per frame budget of every velocity coordinate (the free joint's first three are metres).
+    budget = np.full(model.nv, cfg.frame_step_rad)
+    budget[:3] = cfg.frame_step_m
     for i in range(len(qpos)):
         active = [
             s.task
@@ -306,10 +326,15 @@ def solve_climb(
         torso.set_target(
             mink.SE3.from_rotation_and_translation(mink.SO3(torso_quat[i]), np.zeros(3))
         )
+        moved = np.zeros(model.nv)
         for _ in range(cfg.max_iters):
             vel = mink.solve_ik(conf, tasks, 1.0, "daqp", damping=cfg.damping, limits=limits)
             # Scaling a step down keeps it inside the limits (their bounds are >= 0).
             vel *= min(1.0, cfg.max_step_rad / max(np.abs(vel).max(), 1e-12))
+            vel *= _within(moved, vel, budget)
+            if not vel.any():
+                break
+            moved += vel
             conf.integrate_inplace(vel, 1.0)
             if (
                 max((np.linalg.norm(t.compute_error(conf)[:3]) for t in active), default=0)

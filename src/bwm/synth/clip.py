@@ -27,7 +27,7 @@ SYNTH_VERSION = 9
 """Bump when a change alters generated clips, so cached ones are regenerated."""
 NOISE_VERSION = 2
 """Bump when a change alters only the noisy clips."""
-CLIMB_VERSION = 5
+CLIMB_VERSION = 6
 """Bump when a change alters only the tall-box clips (their cache names carry it)."""
 SEAT_RANGE_M = (0.40, 0.50)
 SEAT_HALF_WIDTH_M = 0.16
@@ -218,8 +218,14 @@ def generate(kind: str, seed: int, noise: NoiseCfg | None = None) -> SynthClip:
 
 
 NOISY_SINK_M = 0.0
-"""How far the hands, knees and feet of a noisy climb may sink into the box or floor: about
-twice the spread of the drawn placement heights (a sinking swing would also cut the box)."""
+"""How far the hands, knees and feet of a noisy climb may sink into the box or floor (none:
+a placement drawn below the top rests on it, `climb.perturb_plan`)."""
+NOISY_FRAME_STEP_RAD = 0.08
+"""Largest change of a joint or root angle between frames of a noisy climb's solution ..."""
+NOISY_FRAME_STEP_M = 0.02
+"""... and of its root position: `climb.recapture` interpolates between frames, and a pose
+between two far apart is not clear of the box (with 0.15 rad and 4 cm it entered the box by
+up to 1.2 cm; unbounded, by up to 3.4 cm where a foot leaving the top jumped the body)."""
 
 
 def _climb(rng: np.random.Generator, shape: FootShape, rm: RobotModel, name: str, noise=None):
@@ -229,7 +235,13 @@ def _climb(rng: np.random.Generator, shape: FootShape, rm: RobotModel, name: str
     if noise is not None:
         noise_rng, cfg = noise
         plan, drawn = climb.perturb_plan(plan, Sole(*sole_capsules(rm)), noise_rng, cfg)
-    ik = ClimbIkCfg(contact_min_gap_m=-NOISY_SINK_M if noise is not None else 0.0)
+    ik = ClimbIkCfg()
+    if noise is not None:
+        ik = ClimbIkCfg(
+            contact_min_gap_m=-NOISY_SINK_M,
+            frame_step_rad=NOISY_FRAME_STEP_RAD,
+            frame_step_m=NOISY_FRAME_STEP_M,
+        )
     motion = solve_climb(
         rm,
         plan.boxes,
