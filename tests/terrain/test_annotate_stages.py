@@ -122,6 +122,30 @@ def test_expansion_stops_at_the_robot():
     assert abs(hi_x - 0.10) < 2e-3 and abs(lo_x + 0.15) < 1e-9
 
 
+def test_anchored_expansion_keeps_the_centre_over_the_fitted_footprint():
+    # A toe box 2 cm long (x) with a capsule 1 cm behind it: unanchored, it grows 1 cm back
+    # and the whole 10 cm margin forward, its centre 4.5 cm ahead of the fitted one (past an
+    # edge the motion never shows, into the air); anchored, the front grows 2 cm (the fitted
+    # length) more than the back, and the centre stays on the fitted footprint's front end.
+    # Along y nothing stops it either way.
+    box = Box(np.array([0, 0, 0.295]), np.array([1.0, 0, 0, 0]), np.array([0.01, 0.03, 0.005]))
+    a = np.array([[[-0.04, 0, 0.0]]])
+    b = np.array([[[-0.04, 0, 0.5]]])
+    kw = {"max_m": 0.1, "iters": 12, "tolerance_m": 0.0}
+    free = expand_box(box, a, b, np.array([0.02]), **kw)
+    anchored = expand_box(box, a, b, np.array([0.02]), anchored=True, **kw)
+    lo, hi = free.center[0] - free.half_extents[0], free.center[0] + free.half_extents[0]
+    assert abs(lo + 0.02) < 1e-3 and abs(hi - 0.11) < 1e-9
+    lo, hi = (
+        anchored.center[0] - anchored.half_extents[0],
+        anchored.center[0] + anchored.half_extents[0],
+    )
+    assert abs(lo + 0.02) < 1e-3 and abs(hi - 0.04) < 1e-3
+    assert abs(anchored.center[0] - 0.01) < 1e-3
+    np.testing.assert_allclose(anchored.half_extents[1], free.half_extents[1])
+    np.testing.assert_allclose(anchored.half_extents[1], 0.13)
+
+
 def test_candidates_use_the_support_normal_not_the_outward_one():
     # A sole point's outward normal points down, so its support faces up and is kept; a
     # point on top of the foot has a downward support and is dropped, as is the floor band.

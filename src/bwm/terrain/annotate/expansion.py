@@ -3,6 +3,11 @@
 Primitives and frames that stay clear of the largest box the search may reach can never touch
 a smaller one, so they are dropped once; each side then grows by bisection on what is left. A
 fitted box that already cuts the robot is first shrunk about its centre, or dropped.
+
+The robot bounds the growth, not the support: past an edge the motion never comes near, a
+side grows the whole margin. With `anchored`, a box's centre stays over the footprint it was
+fitted to (where the contacts show a support): a side grows at most the fitted width further
+than the opposite one.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ def expand_box(
     iters: int,
     tolerance_m: float,
     max_drop_m: float = 0.0,
+    anchored: bool = False,
 ) -> Box | None:
     """Grow the box's four lateral sides as far as the robot allows (None if it cannot fit).
 
@@ -52,6 +58,8 @@ def expand_box(
         tolerance_m: Penetration shallower than this counts as touching.
         max_drop_m: How far a fitted box that cuts the robot may first be sunk along its
             normal before it is shrunk instead.
+        anchored: Keep the centre over the fitted footprint (the growth of the side that grew
+            further is cut back; a box inside a safe one is safe).
     """
     rot, center, half = box.rotation, box.center.copy(), box.half_extents.copy()
     safe = _guard(box, a, b, radius, max_m, tolerance_m, max_drop_m)
@@ -61,10 +69,25 @@ def expand_box(
         if scale < 0.1:
             return None
         half = half * [scale, scale, 1]
+    fitted = half.copy()
     for axis in (0, 1):
+        start, grown = (center, half), []
         for sign in (1.0, -1.0):
-            center, half = _grow_side(safe, center, half, rot[:, axis] * sign, axis, max_m, iters)
+            c, h = _grow_side(safe, center, half, rot[:, axis] * sign, axis, max_m, iters)
+            grown.append(2.0 * (h[axis] - half[axis]))
+            center, half = c, h
+        if anchored:
+            center, half = _anchor(*start, grown, rot[:, axis], axis, 2.0 * fitted[axis])
     return Box(center, box.quat, half)
+
+
+def _anchor(center, half, grown: list[float], axis_dir, axis: int, width: float):
+    """The box grown by (plus, minus) along `axis`, neither more than `width` past the other."""
+    cap = min(grown) + width
+    plus, minus = (min(e, cap) for e in grown)
+    h = half.copy()
+    h[axis] += (plus + minus) / 2
+    return center + axis_dir * (plus - minus) / 2, h
 
 
 def _guard(box: Box, a, b, radius, max_m: float, tolerance_m: float, max_drop_m: float):

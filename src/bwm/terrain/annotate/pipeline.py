@@ -215,6 +215,7 @@ def _expand(parts: list[Part], m: Merger, pl: np.ndarray) -> tuple[list, list[se
             iters=m.cfg.expand_iters,
             tolerance_m=m.cfg.penetration_tolerance_m,
             max_drop_m=lowest_drop(part.box, m.points[part.idx], m.cfg),
+            anchored=m.cfg.expand_anchored,
         )
         if grown is not None:
             boxes.append(grown)
