@@ -327,11 +327,13 @@ def solve_climb(
             mink.SE3.from_rotation_and_translation(mink.SO3(torso_quat[i]), np.zeros(3))
         )
         moved = np.zeros(model.nv)
+        # The first frame starts from the default pose, not from a solved frame: unbounded.
+        room = budget if i else np.full(model.nv, np.inf)
         for _ in range(cfg.max_iters):
             vel = mink.solve_ik(conf, tasks, 1.0, "daqp", damping=cfg.damping, limits=limits)
             # Scaling a step down keeps it inside the limits (their bounds are >= 0).
             vel *= min(1.0, cfg.max_step_rad / max(np.abs(vel).max(), 1e-12))
-            vel *= _within(moved, vel, budget)
+            vel *= _within(moved, vel, room)
             if not vel.any():
                 break
             moved += vel
