@@ -61,14 +61,17 @@ def test_no_geom_enters_the_box_or_the_floor(g1_model, clean):
     assert to_floor.min() >= -TOLERANCE_M
 
 
-def test_noisy_clip_enters_the_box_and_floor_by_centimetres_at_most(g1_model, noisy):
-    # The IK keeps the noisy clip out as the clean one, but resampling the solved motion at a
-    # random phase between frames cuts corners (1.5 cm into the floor at the pull-up), and a
-    # noisy toe placement is where it goes deepest (3.2 cm on this seed; the noisy gait
-    # kinds sink feet by up to 2.4 cm on purpose).
+def test_noisy_clip_stays_out_of_the_true_box_but_for_resampling_corners(g1_model, noisy):
+    # Placements drawn below the top rest on it and the noisy solution moves little between
+    # frames, so resampling it between frames cuts at most a few millimetres into the box
+    # and the floor (1.8 and 2.1 mm on this seed, up to 1 cm on others); glitch frames may
+    # go deeper. Before, the solution jumped where a foot or toe left the top, and the
+    # resampled poses between the jumps cut 1-7 cm into the box (3.2 cm on this seed).
     to_box, to_floor = _clearance(g1_model, noisy)
-    assert min(to_box.min(), to_floor.min()) >= -0.04
-    assert to_floor.min() >= -0.02
+    keep = np.ones(len(to_box), bool)
+    keep[noisy.meta["glitch_frames"]] = False
+    assert to_box[keep].min() >= -0.01
+    assert to_floor[keep].min() >= -0.01
 
 
 def _site_heights(rm, clip, sites):
