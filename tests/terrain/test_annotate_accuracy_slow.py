@@ -19,7 +19,7 @@ REQUIRED = {False: 1.0, True: 0.95}
 
 
 BELOW_THE_FLOOR = pytest.mark.xfail(
-    reason="noisy tall-box clips: 47 of 50 correct, 48 needed (docs/terrain.md)",
+    reason="noisy tall-box clips: below the 95 % floor, 48 of 50 needed (docs/terrain.md)",
     strict=False,
 )
 CASES = [
