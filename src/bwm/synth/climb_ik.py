@@ -106,7 +106,7 @@ class ClimbIkCfg:
     """Largest change of any joint or root angle from one frame to the next ..."""
     frame_step_m: float = float("inf")
     """... and of the root position. Unbounded, the solution may jump between frames (a
-    shoulder turning by a radian, the root by 10-25 cm when a foot or toe leaves the top);
+    shoulder turning by a radian, the root by up to 13 cm when a foot or toe leaves the top);
     every solved frame is clear of the box, but a pose between two such frames is not, and a
     recaptured clip interpolates between them."""
 
