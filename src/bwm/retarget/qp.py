@@ -11,9 +11,10 @@ solver), so its solution is the one `mink.solve_ik` returns.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from ctypes import c_int
 
-import daqp
+import daqp  # ty: ignore[import-not-found]  (a compiled module without stubs)
 import mink
 import mujoco
 import numpy as np
@@ -140,8 +141,8 @@ class RetargetQP:
     def __init__(
         self,
         configuration: mink.Configuration,
-        tasks: list[mink.Task],
-        limits: list[mink.Limit],
+        tasks: Sequence[mink.Task],
+        limits: Sequence[mink.Limit],
         *,
         damping: float,
         solver: str,
@@ -166,7 +167,12 @@ class RetargetQP:
             ):
                 raise ValueError("ball joints or no limited joint: not supported")
         self._bounds = [x for x in limits if isinstance(x, _FIXED_ROWS)]
-        self._rows = [x for x in limits if not isinstance(x, _FIXED_ROWS)]
+        self._rows: list[FloorLimit | SelfCollisionLimit] = []
+        for x in limits:
+            if isinstance(x, FloorLimit | SelfCollisionLimit):
+                self._rows.append(x)
+            elif not isinstance(x, _FIXED_ROWS):
+                raise ValueError(f"{type(x).__name__}: a limit the QP cannot write rows for")
         m = sum(x.num_rows for x in self._rows)
         self._G = np.zeros((m, nv))
         # Bounds of the nv coordinates first, then the rows (DAQP's layout); 1e30 is no bound.
