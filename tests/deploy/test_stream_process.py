@@ -3,6 +3,7 @@ back, at most a bounded amount per poll, the newest winning."""
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import socket
@@ -141,3 +142,36 @@ def test_human_frames_are_retargeted_in_the_process(g1, capture):  # noqa: F811
     assert np.linalg.norm(got - motion.root_pos_w, axis=-1)[5:].max() < 0.02
     assert len(probe.spans_s) == len(kp)
     assert all(0 < q <= p <= t == e for q, p, t, e in probe.spans_s)  # no loop: both at the call
+
+
+class _ArrivesDuringDrain:
+    """A source where one more frame is accepted right after each drain (the race in a flood)."""
+
+    def __init__(self) -> None:
+        self.queued, self.accepted, self.rejected = 3, 3, {}
+
+    def poll(self):
+        from bwm.deploy.sources import Frame, Poll
+
+        n = self.queued
+        frames = [Frame(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(J)) for _ in range(n)]
+        self.queued, self.accepted = 1, self.accepted + 1  # the next one arrives, counted
+        return Poll(frames=frames, times_s=[(0.0, 0.0)] * n)
+
+    def drop(self, reason: str, count: int = 1) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + count
+
+    def stats_copy(self):
+        from bwm.deploy.sources import SourceStats
+
+        return SourceStats(accepted=self.accepted, rejected=collections.Counter(self.rejected))
+
+
+def test_a_batch_never_counts_a_frame_it_does_not_carry():
+    from bwm.deploy.stream_process import _batch, _unpack
+
+    source, delivered = _ArrivesDuringDrain(), 0
+    for _ in range(3):
+        batch = _batch(source, 10, None)
+        delivered += len(_unpack(batch.frames, J)[0])
+        assert batch.stats is not None and batch.stats[0] <= delivered

@@ -226,7 +226,8 @@ def _serve(build, max_frames: int, flush_s: float, *, inbox, outbox, ready) -> N
     stop.set()
     source.arrived.set()
     forwarder.join()
-    outbox.put(_batch(source, max_frames, None))  # the final counts
+    outbox.put(_batch(source, max_frames, None))  # what is left
+    outbox.put(_batch(source, max_frames, None))  # the final counts, that drain included
 
 
 def _forward(source, outbox, stop: threading.Event, max_frames: int, flush_s: float) -> None:
@@ -241,13 +242,18 @@ def _forward(source, outbox, stop: threading.Event, max_frames: int, flush_s: fl
 
 
 def _batch(source, max_frames: int, last) -> Batch:
-    """Drain `source`; counters only when they differ from `last` (the ones sent before)."""
+    """Drain `source`; counters only when they differ from `last` (the ones sent before).
+
+    The counters are read before the drain, so they never count a frame that is not in this
+    batch or an earlier one (read after it, a frame arriving in between would be counted here
+    and sent only in the next batch); what they miss goes with the next batch.
+    """
+    s = source.stats_copy()
     poll = source.poll()
     extra = len(poll.frames) - max_frames
     if extra > 0:
         source.drop("overflow", extra)
     frames = _pack(poll.frames[-max_frames:], poll.times_s[-max_frames:])
-    s = source.stats_copy()
     stats = (s.accepted, s.connections, tuple(sorted(s.rejected.items())))
     human = getattr(source, "latest_human_w", None) if frames else None
     return Batch(frames, poll.switch, poll.r_safe, None if stats == last else stats, human)
