@@ -68,6 +68,15 @@ class ControllerState(NamedTuple):
     last_action: Tensor
     """Default a_{t-1} for the next step, (B, A)."""
 
+    def clone(self) -> ControllerState:
+        """A copy that shares no storage with this state."""
+        return ControllerState(
+            self.cache.clone(),
+            Mixture(*(m.clone() for m in self.mixture)),
+            self.has_mixture.clone(),
+            self.last_action.clone(),
+        )
+
 
 class InvalidateReason(enum.Enum):
     """Events that discard G_{t-1} without a temporal reset (paper 3.4)."""
@@ -232,21 +241,13 @@ class Controller:
 
     def state(self) -> ControllerState:
         """A copy of the state between steps; later steps leave it untouched."""
-        return ControllerState(
-            self._cache.clone(),
-            Mixture(*(m.clone() for m in self._prev)),
-            self._has_prev.clone(),
-            self._last_action.clone(),
-        )
+        return ControllerState(self._cache, self._prev, self._has_prev, self._last_action).clone()
 
     def load_state(self, state: ControllerState) -> None:
         """Continue from a state taken by `state()` (it is copied, so it can be loaded again)."""
         if state.has_mixture.shape != (self.num_envs,):
             raise ValueError(f"state is for {state.has_mixture.shape[0]} envs, not {self.num_envs}")
-        self._cache = state.cache.clone()
-        self._prev = Mixture(*(m.clone() for m in state.mixture))
-        self._has_prev = state.has_mixture.clone()
-        self._last_action = state.last_action.clone()
+        self._cache, self._prev, self._has_prev, self._last_action = state.clone()
 
     def reset(self, env_mask: Tensor) -> None:
         """Temporal reset of the envs in `env_mask`, bool (B,): history, mixture, last action."""

@@ -195,11 +195,8 @@ class OnnxController:
     def state(self) -> ControllerState:
         """A copy of the state between steps; later steps leave it untouched."""
         return ControllerState(
-            self.cache.clone(),
-            Mixture(*(m.clone() for m in self.mixture)),
-            self.has_mixture.clone(),
-            self._last_action.clone(),
-        )
+            self.cache, self.mixture, self.has_mixture, self._last_action
+        ).clone()
 
     def load_state(self, state: ControllerState) -> None:
         """Continue from a state taken by `state()` (either controller's; it is copied)."""
