@@ -1,4 +1,4 @@
-"""The retargeter's in-place QP gives mink.solve_ik's solution; batched link frames = triads."""
+"""The retargeter's in-place QP gives mink.solve_ik's solution; batched link frames = looped."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from tests.retarget.human import as_human
 from bwm.retarget.config import default_config
 from bwm.retarget.ik import Retargeter
 from bwm.retarget.skeleton import ALL_KEYPOINTS
-from bwm.retarget.targets import ORIENTED_LINKS, link_frames, triads
+from bwm.retarget.targets import ORIENTED_LINKS, frame_from_x_z, frame_from_y_z, link_frames
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +46,26 @@ def test_in_place_qp_solves_what_mink_solve_ik_solves(g1, capture, rng):
     assert at_bounds > 0  # the bounds did bind somewhere
 
 
-def test_link_frames_are_the_triads_stacked(rng):
+def _looped_frames(kp: np.ndarray) -> dict[str, np.ndarray]:
+    """The link frames one by one, from the hints the `triads` docstring names."""
+    p = {n: kp[..., i, :] for i, n in enumerate(ALL_KEYPOINTS)}
+    hips = 0.5 * (p["left_hip"] + p["right_hip"])
+    out = {
+        "pelvis": frame_from_y_z(p["left_hip"] - p["right_hip"], p["pelvis"] - hips),
+        "torso": frame_from_y_z(p["left_shoulder"] - p["right_shoulder"], p["neck"] - p["spine"]),
+    }
+    up = np.broadcast_to([0.0, 0.0, 1.0], (*kp.shape[:-2], 3))
+    for s in ("left", "right"):
+        out[f"{s}_foot"] = frame_from_x_z(p[f"{s}_toe"] - p[f"{s}_ankle"], up)
+        knuckles = 0.5 * (p[f"{s}_index"] + p[f"{s}_pinky"])
+        out[f"{s}_hand"] = frame_from_x_z(
+            knuckles - p[f"{s}_wrist"], p[f"{s}_index"] - p[f"{s}_pinky"]
+        )
+    return out
+
+
+def test_link_frames_equal_the_frames_built_one_by_one(rng):
     kp = rng.normal(size=(4, 7, len(ALL_KEYPOINTS), 3))
-    frames, tri = link_frames(kp), triads(kp)
+    frames, looped = link_frames(kp), _looped_frames(kp)
     for i, name in enumerate(ORIENTED_LINKS):
-        np.testing.assert_array_equal(frames[..., i, :, :], tri[name])
+        np.testing.assert_allclose(frames[..., i, :, :], looped[name], atol=1e-12)

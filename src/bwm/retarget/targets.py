@@ -79,24 +79,12 @@ def triads(kp: np.ndarray) -> dict[str, np.ndarray]:
     - torso: y from right to left shoulder, z from spine to neck;
     - feet: x from ankle to toe, z as close to world up as that allows (no roll);
     - hands: x from wrist to the knuckles' middle, z from little finger to index knuckle.
+
+    The pelvis and torso frames are `frame_from_y_z` of their two hints, the feet and hands
+    `frame_from_x_z`; computed for all six at once by `link_frames`.
     """
-    out = {
-        "pelvis": frame_from_y_z(
-            _p(kp, "left_hip") - _p(kp, "right_hip"),
-            _p(kp, "pelvis") - 0.5 * (_p(kp, "left_hip") + _p(kp, "right_hip")),
-        ),
-        "torso": frame_from_y_z(
-            _p(kp, "left_shoulder") - _p(kp, "right_shoulder"), _p(kp, "neck") - _p(kp, "spine")
-        ),
-    }
-    up = np.broadcast_to(_UP, (*kp.shape[:-2], 3))
-    for side in ("left", "right"):
-        out[f"{side}_foot"] = frame_from_x_z(_p(kp, f"{side}_toe") - _p(kp, f"{side}_ankle"), up)
-        index, pinky = _p(kp, f"{side}_index"), _p(kp, f"{side}_pinky")
-        out[f"{side}_hand"] = frame_from_x_z(
-            0.5 * (index + pinky) - _p(kp, f"{side}_wrist"), index - pinky
-        )
-    return out
+    frames = link_frames(kp)
+    return {name: frames[..., i, :, :] for i, name in enumerate(ORIENTED_LINKS)}
 
 
 # Keypoint indices of the hints, per side: (left, right) hip and shoulder; (toe, ankle) and
@@ -109,10 +97,11 @@ _HANDS = np.array(
 
 
 def link_frames(kp: np.ndarray) -> np.ndarray:
-    """`triads` stacked in `ORIENTED_LINKS` order, (..., 6, 3, 3): the same numbers, batched.
+    """The frames of `triads` stacked in `ORIENTED_LINKS` order, (..., 6, 3, 3).
 
     Every frame is an orthonormalised pair of hints (primary axis first, then z); the pelvis
-    and torso have y as the primary axis, feet and hands x.
+    and torso have y as the primary axis, feet and hands x (`frame_from_y_z`,
+    `frame_from_x_z`, here for all six links in one pass).
     """
     hint = np.empty((*kp.shape[:-2], 6, 3))
     z_hint = np.empty_like(hint)
