@@ -194,3 +194,42 @@ def test_play_refuses_an_onnx_file_of_another_network(
     live = LiveOptions(duration_s=0.2, runtime="onnx", onnx=exported)
     with pytest.raises(BwmInputError, match="does not compute the step"):
         play(other, motion=standing_file, live=live)
+
+
+def test_play_exports_once_into_the_cache_and_replaces_a_stale_entry(
+    standing_file, checkpoint_path, exported, tmp_path, capsys, monkeypatch
+):
+    import shutil
+
+    import bwm.deploy.export as export
+    from bwm.checkpoint import save_checkpoint
+    from bwm.cli.play import LiveOptions, play
+    from bwm.train.config import TrainCfg
+    from bwm.train.factory import build_policy
+
+    monkeypatch.setenv("BWM_CACHE", str(tmp_path / "cache"))
+    writes = []
+
+    def fake_export(model, path, metadata):  # the small model's graph, without the slow export
+        writes.append(path)
+        return shutil.copy(exported, path)
+
+    monkeypatch.setattr(export, "export_onnx", fake_export)
+    monkeypatch.setattr(sys, "stdin", io.StringIO(""))
+    live = LiveOptions(duration_s=0.2, runtime="onnx")
+    assert play(checkpoint_path, motion=standing_file, live=live) == 0
+    assert play(checkpoint_path, motion=standing_file, live=live) == 0
+    assert len(writes) == 1 and writes[0].parent == tmp_path / "cache" / "onnx"
+    assert capsys.readouterr().out.count("exporting the step to ONNX") == 1
+
+    # Another network: its own entry; the fake writes a graph of other weights, so the entry is
+    # found stale, written again, and still wrong: refused, not run.
+    torch.manual_seed(7)
+    cfg = TrainCfg(policy="bwm", num_envs=4, model=SMALL)
+    other = tmp_path / "other.pt"
+    save_checkpoint(
+        other, {"policy": build_policy(cfg, critic_dim=16).state_dict(), "train_cfg": cfg}
+    )
+    with pytest.raises(RuntimeError, match="does not compute its step"):
+        play(other, motion=standing_file, live=live)
+    assert len(writes) == 3 and writes[1] == writes[2] != writes[0]

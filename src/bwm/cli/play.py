@@ -38,7 +38,8 @@ class LiveOptions:
     runtime: Literal["torch", "onnx"] = "torch"
     """What runs the step: "torch" (`bwm.controller.Controller`), or "onnx", the exported
     step (`bwm export`) under ONNX Runtime (`bwm.deploy.onnx_controller`; `threads` intra-op
-    threads), exported from the checkpoint at start unless `onnx` names the file."""
+    threads), exported from the checkpoint on first use and cached in $BWM_CACHE/onnx
+    (default ~/.cache/bwm/onnx) unless `onnx` names the file."""
     onnx: Path | None = None
     """With `--runtime onnx`: run this file written by `bwm export CKPT` instead of exporting."""
 
@@ -104,21 +105,35 @@ def _setup(checkpoint: Path, live: LiveOptions):
 
 
 def _onnx_controller(checkpoint: Path, model, live: LiveOptions, robot):
-    """The step under ONNX Runtime: `live.onnx`, checked against the checkpoint, or exported."""
+    """The step under ONNX Runtime: `live.onnx`, or the cached export, checked against the model.
+
+    A given file that computes another step is refused; a cached one is written again.
+    """
+    from bwm.deploy.export import cached_export
     from bwm.deploy.onnx_controller import OnnxController
 
-    if live.onnx is None:
-        print("exporting the step to ONNX", flush=True)
-        controller = OnnxController.from_model(model, live.r_safe, threads=live.threads)
-    else:
-        controller = OnnxController(live.onnx, live.r_safe, threads=live.threads)
+    def matches(controller: OnnxController) -> bool:
         same = controller.metadata.get("joint_names") == list(robot.joint_names)
-        if not same or not controller.action_gap(model) < 1e-4:
+        return same and controller.action_gap(model) < 1e-4
+
+    if live.onnx is not None:
+        controller = OnnxController(live.onnx, live.r_safe, threads=live.threads)
+        if not matches(controller):
             raise BwmInputError(
                 live.onnx,
                 f"does not compute the step of {checkpoint} (other joints or weights)",
                 f"export it with `bwm export {checkpoint} --onnx FILE`",
             )
+    else:
+        meta = {"r_safe_default": R_SAFE, "joint_names": list(robot.joint_names)}
+        path = cached_export(model, checkpoint, meta)
+        controller = OnnxController(path, live.r_safe, threads=live.threads)
+        if not matches(controller):  # a stale cache entry (an older exporter): export again
+            path.unlink()
+            path = cached_export(model, checkpoint, meta)
+            controller = OnnxController(path, live.r_safe, threads=live.threads)
+            if not matches(controller):
+                raise RuntimeError(f"the ONNX export of {checkpoint} does not compute its step")
     controller.warm_up()
     return controller
 

@@ -215,3 +215,32 @@ def deployment_metadata(
             "num_mixtures": model_cfg.num_mixtures,
         },
     }
+
+
+def cached_export(model: BehaviorWorldModel, checkpoint: str | Path, metadata: dict) -> Path:
+    """The export of `checkpoint`'s step in bwm's cache (`$BWM_CACHE/onnx`), written on first use.
+
+    An export takes tens of seconds; `bwm play/serve --runtime onnx` would otherwise pay it at
+    every start. The file is named by the checkpoint's SHA-256 and the torch and bwm versions
+    (a new exporter writes a new file); the caller still checks the graph against the model.
+
+    Args:
+        model: The `BehaviorWorldModel` loaded from `checkpoint`.
+        checkpoint: The checkpoint file the model came from.
+        metadata: Attached to a new export (see `export_onnx`).
+
+    Returns:
+        The path of the cached file (written atomically, so never half a graph).
+    """
+    import hashlib
+
+    from bwm import __version__
+    from bwm.motion.samples import cache_dir
+
+    digest = hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()[:24]
+    path = cache_dir() / "onnx" / f"{digest}-torch{torch.__version__}-bwm{__version__}.onnx"
+    if not path.is_file():
+        print(f"exporting the step to ONNX (once; cached as {path})", flush=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        export_onnx(model, path, metadata)
+    return path
