@@ -20,7 +20,7 @@ from bwm.deploy.sources import Frame, Poll, SourceStats
 from bwm.deploy.stream_process import ProcessSource, websocket_source
 from bwm.deploy.tick import TickCfg, TickMode
 
-ARRIVAL = TickCfg(mode=TickMode.ARRIVAL)
+ARRIVAL = TickCfg(mode=TickMode.ARRIVAL, min_period_s=0.015, max_period_s=0.025)
 
 FLOOD = textwrap.dedent(
     """

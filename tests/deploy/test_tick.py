@@ -18,7 +18,7 @@ from bwm.deploy.stream_process import ProcessSource, websocket_source
 from bwm.deploy.tick import FrameSignal, TickCfg, arrival_due_s, wait_until_due
 
 T = 0.02
-CFG = TickCfg()  # 15 / 25 ms
+CFG = TickCfg(min_period_s=0.015, max_period_s=0.025)  # the hand-computed cases' bounds
 
 
 def due(frame_s, had_frame=True, not_before_s=None, last_s=1.0):

@@ -7,7 +7,7 @@ too late (after the next tick of a clock, or a control period after it was due w
 ticks) is an overrun, and the loop goes on from there instead of bursting to catch up. It
 sleeps to hold the rate, it never free-runs (unless `Pacing.FREE_RUN` is asked for, for
 offline recording). Against a stream (`LoopCfg.tick`, `bwm.deploy.tick`),
-by default it steps when a new frame is ready, no sooner than 15 ms and no later than 25 ms
+by default it steps when a new frame is ready, no sooner than 15 ms and no later than 30 ms
 after the previous step (20 ms without a stream), so a frame waits for the step that uses it
 only for the hand-over instead of 0-20 ms; the other choices are a 20 ms clock whose phase
 is slewed towards the stream's (`bwm.deploy.phase`) and the fixed 20 ms clock, which file
