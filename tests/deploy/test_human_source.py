@@ -159,3 +159,4 @@ def test_serve_source_human_drives_the_policy(
     out = capsys.readouterr().out
     assert result == {"rc": 0}
     assert "running: policy running" in out
+    assert "(arrival tick)" in out  # `--tick auto`: human frames are stepped on arrival

@@ -95,7 +95,7 @@ def test_serve_runs_a_stream_and_reports(
     out = capsys.readouterr().out
     assert result == {"rc": 0}
     assert "running: policy running" in out and "hold: stream stopped" in out
-    assert "p99 ms" in out
+    assert "p99 ms" in out and "(phase tick)" in out  # `--tick auto` for robot frames
 
 
 def test_play_and_serve_take_the_same_live_options(capsys):
@@ -115,7 +115,7 @@ def test_play_and_serve_take_the_same_live_options(capsys):
         LiveOptions(rt_priority=120)
 
 
-def test_serve_offers_the_three_ticks(capsys):
+def test_serve_offers_the_three_ticks_and_auto(capsys):
     import pytest
 
     from bwm.cli import main
@@ -123,6 +123,6 @@ def test_serve_offers_the_three_ticks(capsys):
     with pytest.raises(SystemExit):
         main(["serve", "--help"])
     text = capsys.readouterr().out
-    assert "--tick {arrival,phase,clock}" in text
+    assert "--tick {auto,arrival,phase,clock}" in text
     with pytest.raises(SystemExit):
         main(["serve", "ckpt.pt", "--tick", "sometimes"])

@@ -262,7 +262,7 @@ def serve(
     source: Literal["g1", "human"] = "g1",
     human_height_m: float = 1.75,
     stream_in: Literal["process", "thread"] = "process",
-    tick: Literal["arrival", "phase", "clock"] = "phase",
+    tick: Literal["auto", "arrival", "phase", "clock"] = "auto",
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -285,9 +285,11 @@ def serve(
             drop counts (nothing sent can take the loop's interpreter lock), or threads of
             the loop's process.
         tick: When the loop steps (docs/live_control.md): "arrival", when a new frame is
-            ready, 15-25 ms after the previous step (20 ms while no frame comes); "phase", on
+            ready, 15-30 ms after the previous step (20 ms while no frame comes); "phase", on
             a 20 ms clock whose phase is slewed towards the stream's (each period within
-            15-25 ms); "clock", on a fixed 20 ms clock.
+            15-25 ms); "clock", on a fixed 20 ms clock; "auto": arrival ticks for
+            `--source human` (frames ready after an IK of varying time, which a phase-locked
+            clock misses; docs/retargeting.md), the phase lock for robot frames.
     """
     import dataclasses
 
@@ -309,6 +311,8 @@ def serve(
         ) from None
     plant.set_pose(plant.stand_qpos())
     cfg = _loop_cfg(live)
+    if tick == "auto":
+        tick = "arrival" if source == "human" else "phase"
     ticks = dataclasses.replace(cfg.tick, mode=TickMode(tick))
     loop = LiveLoop(controller, stream, plant, dataclasses.replace(cfg, tick=ticks))
     _pin(live.cpu, live.rt_priority)
