@@ -27,7 +27,8 @@ from bwm.retarget.config import (
     RetargetConfig,
 )
 from bwm.retarget.contact import SIDES, FootLock
-from bwm.retarget.qp import FloorLimit, RetargetQP, SelfCollisionLimit
+from bwm.retarget.limits import FloorLimit, SelfCollisionLimit
+from bwm.retarget.qp import RetargetQP
 from bwm.retarget.skeleton import ALL_KEYPOINTS, HAND_KEYPOINTS
 from bwm.retarget.targets import ORIENTED_LINKS, calibration, flatten, link_frames, triads
 from bwm.retarget.tasks import OrientationsTask, PointsTask
