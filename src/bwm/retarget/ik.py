@@ -196,7 +196,7 @@ class Retargeter:
     @property
     def qpos(self) -> np.ndarray:
         """The current solution (a copy)."""
-        return self.conf.q.copy()
+        return self.conf.data.qpos.copy()
 
     def step(self, human_kp_w: np.ndarray, t_s: float | None = None) -> RetargetStep:
         """Retarget one human frame, keypoints (K, 3) in metres, world frame, z up.
@@ -264,11 +264,12 @@ class Retargeter:
                 rots[self._foot_rows[i]] = heading
                 pos_cost[self._ankle_rows[i]] *= 2.0
                 rot_cost[self._foot_rows[i]] = self.config.weights.foot_orientation_contact
-        if np.isnan(kp[_HANDS]).any():
+        if not np.isfinite(kp[_HANDS]).all():  # no fingers: the hands' frames are not used
             rot_cost[self._hand_rows] = 0.0
+            rots[self._hand_rows] = np.eye(3)
         self.points.targets_w = points
         self.points.set_costs(pos_cost)
-        self.orientations.targets_w = np.where(np.isfinite(rots), rots, np.eye(3))
+        self.orientations.targets_w = rots
         self.orientations.set_costs(rot_cost)
 
 

@@ -79,14 +79,16 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
 
     def __init__(self, model: mujoco.MjModel, geom_pairs, **kwargs) -> None:
         super().__init__(model, geom_pairs, **kwargs)
-        self._pairs = [(int(a), int(b)) for a, b in self.geom_id_pairs]
-        self._bodies = [
-            (int(model.geom_bodyid[a]), int(model.geom_bodyid[b])) for a, b in self._pairs
+        # Per pair: both geoms and their bodies.
+        self._pairs = [
+            (int(a), int(b), int(model.geom_bodyid[a]), int(model.geom_bodyid[b]))
+            for a, b in self.geom_id_pairs
         ]
         # All of the retargeter's geoms have bounding spheres: one vectorised sphere test.
         self._spheres_only = not (self._pg_idx.size or self._keep_idx.size)
         bound = self._ss_rsum + self.collision_detection_distance
         self._bound_sq = bound * bound
+        self._from, self._to = self._fromto[:3], self._fromto[3:]
 
     @property
     def num_rows(self) -> int:
@@ -97,31 +99,32 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
         if not self._spheres_only:
             return self._broadphase_survivors(data).tolist()
         xpos = data.geom_xpos
-        diff = xpos[self._ss_g1] - xpos[self._ss_g2]
+        diff = np.subtract(np.take(xpos, self._ss_g1, axis=0), np.take(xpos, self._ss_g2, axis=0))
         dist_sq = np.einsum("ij,ij->i", diff, diff)
         return self._ss_idx[dist_sq <= self._bound_sq].tolist()
 
     def fill(self, data: mujoco.MjData, G: np.ndarray, h: np.ndarray) -> int:
         """Rows of the pairs within the detection distance, in pair order; returns how many."""
-        model, k = self.model, 0
+        model, k, gain = self.model, 0, self.gain
         distmax, fromto, normal = self.collision_detection_distance, self._fromto, self._normal
-        jac1, jac2 = self._jac1, self._jac2
+        p_from, p_to, margin = self._from, self._to, self.minimum_distance_from_collisions
+        jac1, jac2, pairs = self._jac1, self._jac2, self._pairs
         for idx in self._survivors(data):
-            g1, g2 = self._pairs[idx]
+            g1, g2, b1, b2 = pairs[idx]
             dist = mujoco.mj_geomDistance(model, data, g1, g2, distmax, fromto)
             if abs(dist - distmax) < 1e-12:
                 continue
             # mink's compute_contact_normal_jacobian, inlined.
-            normal[:] = fromto[3:] - fromto[:3]
+            np.subtract(p_to, p_from, out=normal)
             mujoco.mju_normalize3(normal)
-            b1, b2 = self._bodies[idx]
-            mujoco.mj_jac(model, data, jac2, None, fromto[3:], b2)
-            mujoco.mj_jac(model, data, jac1, None, fromto[:3], b1)
-            jac2 -= jac1
-            row = normal @ jac2
-            gap = max(dist - self.minimum_distance_from_collisions, -self.MAX_PUSH_M)
-            h[k] = self.gain * gap
-            G[k] = (-1.0 if dist >= 0 else 1.0) * row
+            mujoco.mj_jac(model, data, jac2, None, p_to, b2)
+            mujoco.mj_jac(model, data, jac1, None, p_from, b1)
+            np.subtract(jac2, jac1, out=jac2)
+            row = G[k]
+            np.matmul(normal, jac2, out=row)
+            if dist >= 0:
+                np.negative(row, out=row)
+            h[k] = gain * max(dist - margin, -self.MAX_PUSH_M)
             k += 1
         return k
 

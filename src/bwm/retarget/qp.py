@@ -16,6 +16,7 @@ from ctypes import c_int
 
 import daqp  # ty: ignore[import-not-found]  (a compiled module without stubs)
 import mink
+import mujoco
 import numpy as np
 import qpsolvers
 
@@ -72,22 +73,37 @@ class RetargetQP:
                 self._varying.append((task, rows, rows + n))
                 rows += n
         self._W, self._e = np.zeros((rows, nv)), np.zeros(rows)
-        self._H, self._c = np.empty((nv, nv)), np.empty(nv)
+        self._H, self._c, self._err = np.empty((nv, nv)), np.empty(nv), np.empty(nv)
         fixed = [isinstance(x, _FIXED_ROWS) for x in limits]
         if fixed != sorted(fixed, reverse=True):
             raise ValueError("joint range and speed limits come before the others")
-        self._ranges: list[tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]] = []
-        self._speeds: list[tuple[np.ndarray, np.ndarray]] = []
-        for limit in limits:
-            if isinstance(limit, mink.ConfigurationLimit):
-                if len(limit._ball_qposadr) or limit.projection_matrix is None:
-                    raise ValueError("ball joints or no limited joint: not supported")
-                # Hinge and slide joints: q_max - q is the tangent difference itself.
-                adr = model.jnt_qposadr[model.dof_jntid[limit.indices]]
-                lim = (limit.indices, adr, limit.gain, limit.upper[adr], limit.lower[adr])
-                self._ranges.append(lim)
-            elif isinstance(limit, mink.VelocityLimit):
-                self._speeds.append((limit.indices, limit.limit))
+        ranges = [x for x in limits if isinstance(x, mink.ConfigurationLimit)]
+        speeds = [x for x in limits if isinstance(x, mink.VelocityLimit)]
+        if len(ranges) > 1 or len(speeds) > 1:
+            raise ValueError("at most one joint range limit and one joint speed limit")
+        for limit in ranges:
+            if len(limit._ball_qposadr) or limit.projection_matrix is None:
+                raise ValueError("ball joints or no limited joint: not supported")
+        # Every bounded coordinate with its range (q_max - q is the tangent difference itself
+        # for hinge and slide joints; +-inf where none) and its speed (inf where none).
+        idx = sorted({int(i) for x in ranges + speeds for i in x.indices})
+        self._bounded = np.array(idx, dtype=np.int64)
+        n = len(idx)
+        self._range_gain = ranges[0].gain if ranges else 1.0
+        self._q_max, self._q_min = np.full(n, np.inf), np.full(n, -np.inf)
+        self._adr = np.zeros(n, dtype=np.int64)
+        self._v_max = np.full(n, np.inf)
+        for limit in ranges:
+            pos = np.searchsorted(self._bounded, limit.indices)
+            adr = model.jnt_qposadr[model.dof_jntid[limit.indices]]
+            self._adr[pos], self._q_max[pos], self._q_min[pos] = (
+                adr,
+                limit.upper[adr],
+                limit.lower[adr],
+            )
+        for limit in speeds:
+            self._v_max[np.searchsorted(self._bounded, limit.indices)] = limit.limit
+        self._hi, self._lo = np.empty(n), np.empty(n)
         self._rows: list[FloorLimit | SelfCollisionLimit] = []
         for x in limits:
             if isinstance(x, FloorLimit | SelfCollisionLimit):
@@ -116,7 +132,12 @@ class RetargetQP:
         H += self._H_const
         np.matmul(e, W, out=c)
         for task, weight in self._constant:
-            err = task.compute_error(conf)
+            if type(task) is mink.PostureTask:
+                # Its error without the copies (the free joint's entries meet zero weights).
+                err = self._err
+                mujoco.mj_differentiatePos(conf.model, err, 1.0, task.target_q, conf.data.qpos)
+            else:
+                err = task.compute_error(conf)
             c += err @ weight
             if task.lm_damping:
                 scaled = task.gain * task.cost * err
@@ -127,21 +148,21 @@ class RetargetQP:
 
     def _constraints(self, dt: float) -> tuple[int, int]:
         """Fill the bounds and the rows; returns the rows without and with the last limit."""
-        nv, q = self.nv, self.conf.q
-        upper, lower = self._upper[:nv], self._lower[:nv]
-        upper.fill(1e30)
-        lower.fill(-1e30)
-        for idx, adr, gain, q_max, q_min in self._ranges:
-            # mink's rows: dq <= gain (q_max - q), -dq <= gain (q - q_min).
-            qa = q[adr]
-            upper[idx] = np.minimum(upper[idx], gain * (q_max - qa))
-            lower[idx] = np.maximum(lower[idx], -(gain * (qa - q_min)))
-        for idx, v_max in self._speeds:  # mink's rows: dq <= dt v_max, -dq <= dt v_max.
-            hi = dt * v_max
-            upper[idx] = np.minimum(upper[idx], hi)
-            lower[idx] = np.maximum(lower[idx], -hi)
+        nv, conf, gain, hi, lo = self.nv, self.conf, self._range_gain, self._hi, self._lo
+        # mink's rows dq <= gain (q_max - q), -dq <= gain (q - q_min) and |dq| <= dt v_max,
+        # as the tighter bound of each pair; the coordinates without a limit keep +-1e30.
+        q = conf.data.qpos[self._adr]
+        step = dt * self._v_max
+        np.subtract(self._q_max, q, out=hi)
+        hi *= gain
+        np.minimum(hi, step, out=hi)
+        self._upper[self._bounded] = hi
+        np.subtract(q, self._q_min, out=lo)
+        lo *= gain
+        np.minimum(lo, step, out=lo)
+        np.negative(lo, out=lo)
+        self._lower[self._bounded] = lo
         a = without_last = 0
-        conf = self.conf
         for limit in self._rows:
             without_last, n = a, limit.num_rows
             a += limit.fill(conf.data, self._G[a : a + n], self._upper[nv + a : nv + a + n])

@@ -21,13 +21,17 @@ _SKEW_MINUS = np.array([5, 6, 1])
 def rotation_vector(rot: np.ndarray) -> np.ndarray:
     """Axis times angle of rotation matrices (N, 3, 3) -> (N, 3), angles in [0, pi)."""
     r = rot.reshape(-1, 9)
-    trace = r[:, 0] + r[:, 4] + r[:, 8]
-    angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
+    cos = r[:, ::4].sum(axis=1)  # the trace
+    cos -= 1.0
+    cos *= 0.5
+    np.minimum(np.maximum(cos, -1.0, out=cos), 1.0, out=cos)
+    angle = np.arccos(cos)
     skew = r[:, _SKEW_PLUS] - r[:, _SKEW_MINUS]  # (R21 - R12, R02 - R20, R10 - R01)
     sin = np.sin(angle)
     # angle / (2 sin angle) -> 1/2 as angle -> 0; near pi the axis is ill-defined (held at pi-).
     factor = np.where(sin > 1e-6, angle / np.maximum(2.0 * sin, 1e-12), 0.5)
-    return skew * factor[:, None]
+    skew *= factor[:, None]
+    return skew
 
 
 class PointsTask(mink.Task):
@@ -73,7 +77,7 @@ class OrientationsTask(mink.Task):
     def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked world-frame rotation errors (3N,)."""
         rot = configuration.data.xmat[self.body_ids].reshape(-1, 3, 3)
-        return rotation_vector(rot @ np.swapaxes(self.targets_w, -1, -2)).reshape(-1)
+        return rotation_vector(np.matmul(rot, self.targets_w.transpose(0, 2, 1))).reshape(-1)
 
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked rotational body Jacobians in the world frame (3N, nv)."""
