@@ -80,6 +80,11 @@ def test_rotation_vector_is_scipys_rotvec(rng):
     small = Rotation.from_rotvec(rng.normal(scale=1e-4, size=(50, 3)))
     np.testing.assert_allclose(rotation_vector(small.as_matrix()), small.as_rotvec(), atol=1e-12)
     np.testing.assert_allclose(rotation_vector(np.eye(3)[None]), 0.0, atol=0.0)
+    # Angles close to pi, where the axis comes from a small skew part.
+    axes = Rotation.random(50, random_state=rng).as_rotvec()
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    near_pi = Rotation.from_rotvec(axes * (np.pi - 1e-3))
+    np.testing.assert_allclose(rotation_vector(near_pi.as_matrix()), near_pi.as_rotvec(), atol=1e-9)
 
 
 def test_constant_tasks_are_summed_once_into_the_same_objective(retargeter, rng):

@@ -34,7 +34,8 @@ _LIMB_IDX = np.array([[ALL_KEYPOINTS.index(a), ALL_KEYPOINTS.index(b)] for a, b 
 
 def limb_lengths(kp: np.ndarray) -> np.ndarray:
     """Lengths of the eight limb segments, (..., K, 3) -> (..., 8)."""
-    return np.linalg.norm(kp[..., _LIMB_IDX[:, 0], :] - kp[..., _LIMB_IDX[:, 1], :], axis=-1)
+    d = kp[..., _LIMB_IDX[:, 0], :] - kp[..., _LIMB_IDX[:, 1], :]
+    return np.sqrt(np.einsum("...i,...i->...", d, d))
 
 
 class FrameChecker:
@@ -57,25 +58,24 @@ class FrameChecker:
         Accepting updates the state; rejecting leaves it as it was.
         """
         req = kp_w[_REQUIRED]
-        if np.isnan(req).any():
-            return "missing_joint"
         if not np.isfinite(req).all():
-            return "non_finite"
+            return "missing_joint" if np.isnan(req).any() else "non_finite"
         limbs = limb_lengths(kp_w)
         if self._last is not None:
             dt = max(t_s - self._last_t, 1e-6)
-            step = np.linalg.norm(req - self._last, axis=-1).max()
-            if step > self.checks.max_speed_m_s * dt:
+            moved = req - self._last
+            # The fastest keypoint's squared step against the squared speed limit.
+            if np.einsum("ij,ij->i", moved, moved).max() > (self.checks.max_speed_m_s * dt) ** 2:
                 return "teleport"
             assert self._limbs is not None  # set with the first accepted frame, like _last
-            ratio = limbs / np.maximum(self._limbs, 1e-6)
+            ratio = limbs / self._limbs
             if np.abs(ratio - 1.0).max() > self.checks.bone_tolerance:
                 self._bone_rejections += 1
                 if self._bone_rejections <= self.checks.rebase_after_frames:
                     return "bone_length"
-                self._limbs = limbs
+                self._limbs = np.maximum(limbs, 1e-6)
         else:
-            self._limbs = limbs
+            self._limbs = np.maximum(limbs, 1e-6)
         self._bone_rejections = 0
         self._last, self._last_t = req.copy(), t_s
         return None

@@ -41,7 +41,8 @@ class FootLock:
         if self._prev is None:
             speed = np.zeros(2)
         else:
-            speed = np.linalg.norm(ankle_w[:, :2] - self._prev[:, :2], axis=-1) / max(dt_s, 1e-6)
+            moved = ankle_w[:, :2] - self._prev[:, :2]
+            speed = np.sqrt(np.einsum("ij,ij->i", moved, moved)) / max(dt_s, 1e-6)
         self._prev = ankle_w.copy()
         height = ankle_w[:, 2] - self.lowest_z
         touch = (height < c.height_above_lowest_m) & (speed < c.max_speed_m_s)

@@ -254,13 +254,13 @@ class Retargeter:
             if started[i]:
                 anchor = ankles[i].copy()
                 anchor[2] = self._flat_ankle_height_m
-                self._anchor[i] = (anchor, flatten(rots[self._foot_rows[i]]))
+                heading = flatten(rots[self._foot_rows[i]])
+                toe = anchor + heading @ self._flat_toe_offset[SIDES[i]]
+                self._anchor[i] = (anchor, toe, heading)
             if self.feet.locked[i]:
                 locked = self._anchor[i]
                 assert locked is not None  # a foot locks only after its stance started
-                anchor, heading = locked
-                points[self._ankle_rows[i]] = anchor
-                points[self._toe_rows[i]] = anchor + heading @ self._flat_toe_offset[SIDES[i]]
+                points[self._ankle_rows[i]], points[self._toe_rows[i]], heading = locked
                 rots[self._foot_rows[i]] = heading
                 pos_cost[self._ankle_rows[i]] *= 2.0
                 rot_cost[self._foot_rows[i]] = self.config.weights.foot_orientation_contact

@@ -116,10 +116,12 @@ def link_frames(kp: np.ndarray) -> np.ndarray:
     a = _unit(hint)
     z = _unit(z_hint - np.sum(z_hint * a, -1, keepdims=True) * a)
     out = np.empty((*kp.shape[:-2], 6, 3, 3))
-    out[..., :2, :, 0] = _cross(a[..., :2, :], z[..., :2, :])
+    # The third axis of each frame: x = y cross z (pelvis, torso), y = z cross x = -(x cross z).
+    third = _cross(a, z)
+    out[..., :2, :, 0] = third[..., :2, :]
     out[..., :2, :, 1] = a[..., :2, :]
     out[..., 2:, :, 0] = a[..., 2:, :]
-    out[..., 2:, :, 1] = _cross(z[..., 2:, :], a[..., 2:, :])
+    np.negative(third[..., 2:, :], out=out[..., 2:, :, 1])
     out[..., :, :, 2] = z
     return out
 

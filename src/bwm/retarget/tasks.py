@@ -19,17 +19,20 @@ _SKEW_MINUS = np.array([5, 6, 1])
 
 
 def rotation_vector(rot: np.ndarray) -> np.ndarray:
-    """Axis times angle of rotation matrices (N, 3, 3) -> (N, 3), angles in [0, pi)."""
+    """Axis times angle of rotation matrices (N, 3, 3) -> (N, 3), angles in [0, pi].
+
+    The skew part of R is 2 sin(angle) times the axis and its trace 1 + 2 cos(angle), so the
+    angle is atan2(|skew|, trace - 1), accurate at every angle (arccos of the trace is not
+    near 0 and pi), and the result is skew * angle / |skew|, which tends to skew / 2 as the
+    angle goes to 0. Near pi the axis is ill-defined (|skew| -> 0).
+    """
     r = rot.reshape(-1, 9)
-    cos = r[:, ::4].sum(axis=1)  # the trace
-    cos -= 1.0
-    cos *= 0.5
-    np.minimum(np.maximum(cos, -1.0, out=cos), 1.0, out=cos)
-    angle = np.arccos(cos)
-    skew = r[:, _SKEW_PLUS] - r[:, _SKEW_MINUS]  # (R21 - R12, R02 - R20, R10 - R01)
-    sin = np.sin(angle)
-    # angle / (2 sin angle) -> 1/2 as angle -> 0; near pi the axis is ill-defined (held at pi-).
-    factor = np.where(sin > 1e-6, angle / np.maximum(2.0 * sin, 1e-12), 0.5)
+    skew = np.subtract(np.take(r, _SKEW_PLUS, axis=1), np.take(r, _SKEW_MINUS, axis=1))
+    two_sin = np.sqrt(np.einsum("ij,ij->i", skew, skew))
+    two_cos = r[:, ::4].sum(axis=1)  # the trace
+    two_cos -= 1.0
+    factor = np.arctan2(two_sin, two_cos)
+    factor /= np.maximum(two_sin, 1e-300)
     skew *= factor[:, None]
     return skew
 
