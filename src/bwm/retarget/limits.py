@@ -47,8 +47,8 @@ class FloorLimit(mink.Limit):
         model, jac = self.model, self._jac
         for i, body in enumerate(self._bodies):
             mujoco.mj_jacBody(model, data, jac[i, :3], jac[i, 3:], body)
-        site_pos = data.site_xpos[self.site_ids]
-        r = site_pos - data.xpos[self._site_body]
+        site_pos = data.site_xpos.take(self.site_ids, axis=0)
+        r = site_pos - data.xpos.take(self._site_body, axis=0)
         self._coef[self._c_rx] = -r[:, 1]
         self._coef[self._c_ry] = r[:, 0]
         np.matmul(self._coef, self._jac_rows, out=G)
@@ -99,7 +99,7 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
         if not self._spheres_only:
             return self._broadphase_survivors(data).tolist()
         xpos = data.geom_xpos
-        diff = np.subtract(np.take(xpos, self._ss_g1, axis=0), np.take(xpos, self._ss_g2, axis=0))
+        diff = np.subtract(xpos.take(self._ss_g1, axis=0), xpos.take(self._ss_g2, axis=0))
         dist_sq = np.einsum("ij,ij->i", diff, diff)
         return self._ss_idx[dist_sq <= self._bound_sq].tolist()
 
@@ -108,11 +108,12 @@ class SelfCollisionLimit(CollisionAvoidanceLimit):
         model, k, gain = self.model, 0, self.gain
         distmax, fromto, normal = self.collision_detection_distance, self._fromto, self._normal
         p_from, p_to, margin = self._from, self._to, self.minimum_distance_from_collisions
+        far = distmax - 1e-12  # mj_geomDistance returns at most distmax
         jac1, jac2, pairs = self._jac1, self._jac2, self._pairs
         for idx in self._survivors(data):
             g1, g2, b1, b2 = pairs[idx]
             dist = mujoco.mj_geomDistance(model, data, g1, g2, distmax, fromto)
-            if abs(dist - distmax) < 1e-12:
+            if dist > far:  # distmax itself: farther than the detection distance
                 continue
             # mink's compute_contact_normal_jacobian, inlined.
             np.subtract(p_to, p_from, out=normal)

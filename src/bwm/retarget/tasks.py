@@ -27,7 +27,7 @@ def rotation_vector(rot: np.ndarray) -> np.ndarray:
     angle goes to 0. Near pi the axis is ill-defined (|skew| -> 0).
     """
     r = rot.reshape(-1, 9)
-    skew = np.subtract(np.take(r, _SKEW_PLUS, axis=1), np.take(r, _SKEW_MINUS, axis=1))
+    skew = np.subtract(r.take(_SKEW_PLUS, axis=1), r.take(_SKEW_MINUS, axis=1))
     two_sin = np.sqrt(np.einsum("ij,ij->i", skew, skew))
     two_cos = r[:, ::4].sum(axis=1)  # the trace
     two_cos -= 1.0
@@ -53,7 +53,9 @@ class PointsTask(mink.Task):
 
     def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked position errors (3N,)."""
-        return (configuration.data.site_xpos[self.site_ids] - self.targets_w).reshape(-1)
+        return (configuration.data.site_xpos.take(self.site_ids, axis=0) - self.targets_w).reshape(
+            -1
+        )
 
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked translational site Jacobians (3N, nv)."""
@@ -79,7 +81,7 @@ class OrientationsTask(mink.Task):
 
     def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked world-frame rotation errors (3N,)."""
-        rot = configuration.data.xmat[self.body_ids].reshape(-1, 3, 3)
+        rot = configuration.data.xmat.take(self.body_ids, axis=0).reshape(-1, 3, 3)
         return rotation_vector(np.matmul(rot, self.targets_w.transpose(0, 2, 1))).reshape(-1)
 
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
