@@ -1,4 +1,4 @@
-"""The retargeter's limits and its quadratic program, assembled in place each IK iteration.
+"""The retargeter's quadratic program, assembled in place each IK iteration.
 
 `mink.solve_ik` rebuilds the whole QP per call: it allocates and stacks every task's weighted
 Jacobian, builds each limit's rows from scratch (the joint-range and joint-speed rows are
