@@ -32,13 +32,14 @@ _EPS = 1e-9
 _UP = np.array([0.0, 0.0, 1.0])
 
 
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The cross product a x b over the last axis (np.cross is ~10x slower on tiny arrays)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+    return a.take(_NEXT, axis=-1) * b.take(_PREV, axis=-1) - a.take(_PREV, axis=-1) * b.take(
+        _NEXT, axis=-1
+    )
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -67,10 +68,6 @@ def frame_from_x_z(x_hint: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
     return np.stack([x, _cross(z, x), z], axis=-1)
 
 
-def _p(kp: np.ndarray, name: str) -> np.ndarray:
-    return kp[..., _K[name], :]
-
-
 def triads(kp: np.ndarray) -> dict[str, np.ndarray]:
     """Frames of the oriented targets from keypoints (..., K, 3); hands need the knuckles.
 
@@ -87,13 +84,23 @@ def triads(kp: np.ndarray) -> dict[str, np.ndarray]:
     return {name: frames[..., i, :, :] for i, name in enumerate(ORIENTED_LINKS)}
 
 
-# Keypoint indices of the hints, per side: (left, right) hip and shoulder; (toe, ankle) and
-# (index, pinky, wrist) of the left, then the right foot and hand.
-_LEFT_RIGHT = np.array([[_K[f"left_{n}"], _K[f"right_{n}"]] for n in ("hip", "shoulder")]).T
-_FEET = np.array([[_K[f"{s}_toe"], _K[f"{s}_ankle"]] for s in ("left", "right")])
-_HANDS = np.array(
-    [[_K[f"{s}_{n}"] for n in ("index", "pinky", "wrist")] for s in ("left", "right")]
-)
+# The hints are differences of two points of the keypoints extended by four derived points:
+# the hips' and each hand's knuckles' midpoints, and two points one unit apart along world z.
+_HIPS_MID, _KNUCKLES_MID, _TOP, _BOTTOM = len(_K), len(_K) + 1, len(_K) + 3, len(_K) + 4
+_MID_A = np.array([_K["left_hip"], _K["left_index"], _K["right_index"]])
+_MID_B = np.array([_K["right_hip"], _K["left_pinky"], _K["right_pinky"]])
+_VERTICAL = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+# (primary axis: from, to; z: from, to) per link, in ORIENTED_LINKS order.
+_HINTS = np.array(
+    [
+        [_K["left_hip"], _K["right_hip"], _K["pelvis"], _HIPS_MID],
+        [_K["left_shoulder"], _K["right_shoulder"], _K["neck"], _K["spine"]],
+        [_K["left_toe"], _K["left_ankle"], _TOP, _BOTTOM],
+        [_K["right_toe"], _K["right_ankle"], _TOP, _BOTTOM],
+        [_KNUCKLES_MID, _K["left_wrist"], _K["left_index"], _K["left_pinky"]],
+        [_KNUCKLES_MID + 1, _K["right_wrist"], _K["right_index"], _K["right_pinky"]],
+    ]
+).T
 
 
 def link_frames(kp: np.ndarray) -> np.ndarray:
@@ -103,16 +110,11 @@ def link_frames(kp: np.ndarray) -> np.ndarray:
     and torso have y as the primary axis, feet and hands x (`frame_from_y_z`,
     `frame_from_x_z`, here for all six links in one pass).
     """
-    hint = np.empty((*kp.shape[:-2], 6, 3))
-    z_hint = np.empty_like(hint)
-    hint[..., :2, :] = kp[..., _LEFT_RIGHT[0], :] - kp[..., _LEFT_RIGHT[1], :]
-    hint[..., 2:4, :] = kp[..., _FEET[:, 0], :] - kp[..., _FEET[:, 1], :]
-    index, pinky = kp[..., _HANDS[:, 0], :], kp[..., _HANDS[:, 1], :]
-    hint[..., 4:, :] = 0.5 * (index + pinky) - kp[..., _HANDS[:, 2], :]
-    z_hint[..., 0, :] = _p(kp, "pelvis") - 0.5 * (_p(kp, "left_hip") + _p(kp, "right_hip"))
-    z_hint[..., 1, :] = _p(kp, "neck") - _p(kp, "spine")
-    z_hint[..., 2:4, :] = _UP
-    z_hint[..., 4:, :] = index - pinky
+    mid = 0.5 * (kp.take(_MID_A, axis=-2) + kp.take(_MID_B, axis=-2))
+    vertical = np.broadcast_to(_VERTICAL, (*kp.shape[:-2], 2, 3))
+    ext = np.concatenate((kp, mid, vertical), axis=-2)
+    hint = ext.take(_HINTS[0], axis=-2) - ext.take(_HINTS[1], axis=-2)
+    z_hint = ext.take(_HINTS[2], axis=-2) - ext.take(_HINTS[3], axis=-2)
     a = _unit(hint)
     z = _unit(z_hint - np.sum(z_hint * a, -1, keepdims=True) * a)
     out = np.empty((*kp.shape[:-2], 6, 3, 3))
