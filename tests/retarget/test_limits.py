@@ -1,4 +1,4 @@
-"""The floor and self-collision rows equal the ones built from MuJoCo's own per-point queries."""
+"""Limits, objective and foot lock of the retargeter against independent references."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import pytest
 from mink.limits.collision_avoidance_limit import compute_contact_normal_jacobian
 from scipy.spatial.transform import Rotation
 
-from bwm.retarget.config import default_config
+from bwm.retarget.config import ContactConfig, default_config
+from bwm.retarget.contact import FootLock
 from bwm.retarget.ik import Retargeter
 from bwm.retarget.tasks import rotation_vector
 
@@ -99,3 +100,26 @@ def test_constant_tasks_are_summed_once_into_the_same_objective(retargeter, rng)
         np.testing.assert_allclose(H, H_ref, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(c, -(err @ jac), rtol=1e-12, atol=1e-12)
     assert any(isinstance(t, mink.PostureTask) and t.gain > 0 for t in rt.tasks)
+
+
+def test_foot_lock_touches_when_low_and_slow_and_releases_on_speed_or_lift():
+    cfg = ContactConfig()
+    feet, dt = FootLock(cfg), 0.02
+    still = np.array([[0.0, 0.1, 0.08], [0.0, -0.1, 0.08]])
+    assert feet.update(still, still, dt).tolist() == [True, True]  # low (its lowest) and slow
+    assert feet.update(still, still, dt).tolist() == [False, False]  # already locked
+    assert feet.locked.tolist() == [True, True]
+    step = still.copy()
+    step[0, 0] += 0.9 * cfg.release_speed_m_s * dt  # between touch and release speed: held
+    step[1, 2] += 1.2 * cfg.height_above_lowest_m  # above touch height, below release: held
+    feet.update(step, step, dt)
+    assert feet.locked.tolist() == [True, True]
+    fast = step.copy()
+    fast[0, 0] += 1.1 * cfg.release_speed_m_s * dt  # faster than the release speed
+    fast[1, 2] = still[1, 2] + 1.6 * cfg.height_above_lowest_m  # heel lifted
+    assert feet.update(fast, fast, dt).tolist() == [False, False]
+    assert feet.locked.tolist() == [False, False]
+    back = fast.copy()
+    back[0, 0] += 1.1 * cfg.release_speed_m_s * dt  # the left foot still moving fast
+    back[1, 2] = still[1, 2]  # the right heel down again, still (in x, y)
+    assert feet.update(back, back, dt).tolist() == [False, True]

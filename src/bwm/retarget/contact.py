@@ -10,6 +10,8 @@ speed or the heel lifts. Everything uses the current and past frames only.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from bwm.retarget.config import ContactConfig
@@ -28,25 +30,28 @@ class FootLock:
         """Forget the stream."""
         self.locked = np.zeros(2, dtype=bool)
         self.lowest_z = np.full(2, np.inf)
-        self._prev: np.ndarray | None = None
+        self._prev: list[list[float]] | None = None
 
     def update(self, toe_w: np.ndarray, ankle_w: np.ndarray, dt_s: float) -> np.ndarray:
         """Update with the scaled toes and ankles (2, 3) (left, right); return which just locked.
+
+        Two feet: plain Python floats, which are several times faster than numpy calls on
+        arrays of two.
 
         Returns:
             (2,) bool: feet whose lock started on this frame (the caller stores the anchor).
         """
         c = self.config
-        self.lowest_z = np.minimum(self.lowest_z, ankle_w[:, 2])
-        if self._prev is None:
-            speed = np.zeros(2)
-        else:
-            moved = ankle_w[:, :2] - self._prev[:, :2]
-            speed = np.sqrt(np.einsum("ij,ij->i", moved, moved)) / max(dt_s, 1e-6)
-        self._prev = ankle_w.copy()
-        height = ankle_w[:, 2] - self.lowest_z
-        touch = (height < c.height_above_lowest_m) & (speed < c.max_speed_m_s)
-        release = (speed > c.release_speed_m_s) | (height > 1.5 * c.height_above_lowest_m)
-        started = touch & ~self.locked
-        self.locked = (self.locked & ~release) | touch
+        started = np.zeros(2, dtype=bool)
+        ankles, prev, dt_s = ankle_w.tolist(), self._prev, max(dt_s, 1e-6)
+        for i, (x, y, z) in enumerate(ankles):
+            lowest = min(float(self.lowest_z[i]), z)
+            self.lowest_z[i] = lowest
+            speed = 0.0 if prev is None else math.hypot(x - prev[i][0], y - prev[i][1]) / dt_s
+            height = z - lowest
+            touch = height < c.height_above_lowest_m and speed < c.max_speed_m_s
+            release = speed > c.release_speed_m_s or height > 1.5 * c.height_above_lowest_m
+            started[i] = touch and not self.locked[i]
+            self.locked[i] = (self.locked[i] and not release) or touch
+        self._prev = ankles
         return started
