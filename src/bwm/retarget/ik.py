@@ -27,7 +27,8 @@ from bwm.retarget.config import (
     RetargetConfig,
 )
 from bwm.retarget.contact import SIDES, FootLock
-from bwm.retarget.qp import FloorLimit, RetargetQP, SelfCollisionLimit
+from bwm.retarget.limits import FloorLimit, SelfCollisionLimit
+from bwm.retarget.qp import RetargetQP
 from bwm.retarget.skeleton import ALL_KEYPOINTS, HAND_KEYPOINTS
 from bwm.retarget.targets import ORIENTED_LINKS, calibration, flatten, link_frames, triads
 from bwm.retarget.tasks import OrientationsTask, PointsTask
@@ -195,7 +196,7 @@ class Retargeter:
     @property
     def qpos(self) -> np.ndarray:
         """The current solution (a copy)."""
-        return self.conf.q.copy()
+        return self.conf.data.qpos.copy()
 
     def step(self, human_kp_w: np.ndarray, t_s: float | None = None) -> RetargetStep:
         """Retarget one human frame, keypoints (K, 3) in metres, world frame, z up.
@@ -253,21 +254,22 @@ class Retargeter:
             if started[i]:
                 anchor = ankles[i].copy()
                 anchor[2] = self._flat_ankle_height_m
-                self._anchor[i] = (anchor, flatten(rots[self._foot_rows[i]]))
+                heading = flatten(rots[self._foot_rows[i]])
+                toe = anchor + heading @ self._flat_toe_offset[SIDES[i]]
+                self._anchor[i] = (anchor, toe, heading)
             if self.feet.locked[i]:
                 locked = self._anchor[i]
                 assert locked is not None  # a foot locks only after its stance started
-                anchor, heading = locked
-                points[self._ankle_rows[i]] = anchor
-                points[self._toe_rows[i]] = anchor + heading @ self._flat_toe_offset[SIDES[i]]
+                points[self._ankle_rows[i]], points[self._toe_rows[i]], heading = locked
                 rots[self._foot_rows[i]] = heading
                 pos_cost[self._ankle_rows[i]] *= 2.0
                 rot_cost[self._foot_rows[i]] = self.config.weights.foot_orientation_contact
-        if np.isnan(kp[_HANDS]).any():
+        if not np.isfinite(kp[_HANDS]).all():  # no fingers: the hands' frames are not used
             rot_cost[self._hand_rows] = 0.0
+            rots[self._hand_rows] = np.eye(3)
         self.points.targets_w = points
         self.points.set_costs(pos_cost)
-        self.orientations.targets_w = np.where(np.isfinite(rots), rots, np.eye(3))
+        self.orientations.targets_w = rots
         self.orientations.set_costs(rot_cost)
 
 

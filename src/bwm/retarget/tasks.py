@@ -19,15 +19,22 @@ _SKEW_MINUS = np.array([5, 6, 1])
 
 
 def rotation_vector(rot: np.ndarray) -> np.ndarray:
-    """Axis times angle of rotation matrices (N, 3, 3) -> (N, 3), angles in [0, pi)."""
+    """Axis times angle of rotation matrices (N, 3, 3) -> (N, 3), angles in [0, pi].
+
+    The skew part of R is 2 sin(angle) times the axis and its trace 1 + 2 cos(angle), so the
+    angle is atan2(|skew|, trace - 1), accurate at every angle (arccos of the trace is not
+    near 0 and pi), and the result is skew * angle / |skew|, which tends to skew / 2 as the
+    angle goes to 0. Near pi the axis is ill-defined (|skew| -> 0).
+    """
     r = rot.reshape(-1, 9)
-    trace = r[:, 0] + r[:, 4] + r[:, 8]
-    angle = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
-    skew = r[:, _SKEW_PLUS] - r[:, _SKEW_MINUS]  # (R21 - R12, R02 - R20, R10 - R01)
-    sin = np.sin(angle)
-    # angle / (2 sin angle) -> 1/2 as angle -> 0; near pi the axis is ill-defined (held at pi-).
-    factor = np.where(sin > 1e-6, angle / np.maximum(2.0 * sin, 1e-12), 0.5)
-    return skew * factor[:, None]
+    skew = np.subtract(r.take(_SKEW_PLUS, axis=1), r.take(_SKEW_MINUS, axis=1))
+    two_sin = np.sqrt(np.einsum("ij,ij->i", skew, skew))
+    two_cos = r[:, ::4].sum(axis=1)  # the trace
+    two_cos -= 1.0
+    factor = np.arctan2(two_sin, two_cos)
+    factor /= np.maximum(two_sin, 1e-300)
+    skew *= factor[:, None]
+    return skew
 
 
 class PointsTask(mink.Task):
@@ -46,7 +53,9 @@ class PointsTask(mink.Task):
 
     def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked position errors (3N,)."""
-        return (configuration.data.site_xpos[self.site_ids] - self.targets_w).reshape(-1)
+        return (configuration.data.site_xpos.take(self.site_ids, axis=0) - self.targets_w).reshape(
+            -1
+        )
 
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked translational site Jacobians (3N, nv)."""
@@ -72,8 +81,8 @@ class OrientationsTask(mink.Task):
 
     def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked world-frame rotation errors (3N,)."""
-        rot = configuration.data.xmat[self.body_ids].reshape(-1, 3, 3)
-        return rotation_vector(rot @ np.swapaxes(self.targets_w, -1, -2)).reshape(-1)
+        rot = configuration.data.xmat.take(self.body_ids, axis=0).reshape(-1, 3, 3)
+        return rotation_vector(np.matmul(rot, self.targets_w.transpose(0, 2, 1))).reshape(-1)
 
     def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
         """Stacked rotational body Jacobians in the world frame (3N, nv)."""
