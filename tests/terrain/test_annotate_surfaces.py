@@ -186,6 +186,35 @@ def test_a_toe_rest_beside_a_tilted_stance_takes_the_normal_that_stance_takes(rn
         np.testing.assert_allclose(p.box.normal, [0, 0, 1], atol=1e-9)
 
 
+def _rolled_toe(rng, y: float) -> tuple[np.ndarray, np.ndarray]:
+    """A toe rest on its cap's side: 9 points across 4 cm of the foot's width (y), rising
+    9 mm across it, normals leaning 20 degrees about x (a noisy tall box's kneeling toes)."""
+    u = np.sort(rng.uniform(0.0, 0.04, 9))
+    pts = np.c_[rng.uniform(-0.004, 0.004, 9) - 0.32, y + u, 0.30 + 0.225 * u]
+    t = np.radians(20.0)
+    return pts, np.tile([0.0, -np.sin(t), np.cos(t)], (9, 1))
+
+
+def test_toe_rests_that_merge_after_borrowing_keep_the_tops_normal(rng):
+    # A level top of three soles and, 32 cm behind it (beyond the merge gap), two kneeling
+    # toes side by side 19 cm apart (within it), each leaning 12-20 degrees. Each borrows
+    # the top's normal and the two then merge; the union, refitted from its points, leaned
+    # 10 degrees (one toe's lowest points set it) and stayed so. It borrows again: level.
+    top = np.concatenate([_patch(rng, 0.1, y, 0.30) for y in (0.1, 0.0, -0.1)])
+    toes = [_rolled_toe(rng, 0.10), _rolled_toe(rng, -0.13)]
+    pts = np.concatenate([top] + [p for p, _ in toes])
+    normals = np.concatenate([np.tile([0, 0, 1.0], (len(top), 1))] + [n for _, n in toes])
+    place = np.repeat(np.arange(5), [60, 60, 60, 9, 9])
+    m = Merger(pts, normals, place, np.ones(len(pts), bool), FAR, AnnotateCfg())
+    parts = merge_parts(_parts(m), m)
+    assert sorted(len(p.idx) for p in parts) == [9, 9, 180]
+    assert all(np.degrees(np.arccos(p.box.normal[2])) > 5.0 for p in parts if len(p.idx) == 9)
+    fixed = borrow_normals(parts, m)
+    assert sorted(len(p.idx) for p in fixed) == [18, 180]
+    for p in fixed:
+        np.testing.assert_allclose(p.box.normal, [0, 0, 1], atol=1e-9)
+
+
 def test_a_surface_that_only_one_still_limb_touched_makes_no_box(rng):
     # A hand held still in the air (one placement) is dropped; two hand placements, or one
     # foot placement, are evidence of a surface and stay.

@@ -244,7 +244,23 @@ def borrow_normals(parts: list[Part], m: Merger) -> list[Part]:
     some frame (a retarget's transient) leaves no box there clear of it, level or tilted,
     and a tilted fit that dodges it is no evidence of a tilted surface. Such a box is left to
     the expansion, which shrinks it off the link or drops it.
+
+    Borrowing and merging repeat until nothing merges: a merge refits its union's normal from
+    the points, and a union of parts that had each taken the top's normal (two toe rests side
+    by side, or two pieces of one) leaned 10 degrees again on noisy tall-box climbs; the
+    union then borrows in its turn.
     """
+    while True:
+        out, changed = _borrow_once(parts, m)
+        if not changed:
+            return out
+        parts = merge_parts(out, m)
+        if len(parts) == len(out):
+            return parts
+
+
+def _borrow_once(parts: list[Part], m: Merger) -> tuple[list[Part], bool]:
+    """One round of `borrow_normals` without its merging, and whether any part changed."""
     counts = [len(np.unique(m.place[p.idx])) for p in parts]
     cos_angle = np.cos(np.radians(2.0 * m.cfg.merge_angle_deg))
     out, changed = list(parts), False
@@ -269,7 +285,7 @@ def borrow_normals(parts: list[Part], m: Merger) -> list[Part]:
         normal = out[j].box.normal
         box = m.fit(part.idx, normal)
         out[k], changed = Part(part.idx, m.surface(part.idx, normal) if box is None else box), True
-    return merge_parts(out, m) if changed else out
+    return out, changed
 
 
 def drop_limb_only(parts: list[Part], m: Merger) -> list[Part]:
