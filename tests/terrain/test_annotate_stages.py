@@ -146,6 +146,25 @@ def test_anchored_expansion_keeps_the_centre_over_the_fitted_footprint():
     np.testing.assert_allclose(anchored.half_extents[1], 0.13)
 
 
+def test_the_pipeline_grows_its_boxes_anchored_by_default():
+    # The toe print above, fitted and grown by the pipeline with the default config: its
+    # centre stays on the print's front end (unanchored, it moved 4.5 cm ahead, the noisy
+    # tall box's toe boxes past the front edge of the top).
+    from bwm.terrain.annotate.pipeline import _expand
+    from bwm.terrain.annotate.surfaces import Merger, Part
+
+    x, y = np.meshgrid(np.linspace(-0.01, 0.01, 5), np.linspace(-0.03, 0.03, 7))
+    pts = np.c_[x.ravel(), y.ravel(), np.full(x.size, 0.30)]
+    up = np.tile([0, 0, 1.0], (len(pts), 1))
+    robot = (np.array([[[-0.04, 0, 0.0]]]), np.array([[[-0.04, 0, 0.5]]]), np.array([0.02]))
+    m = Merger(pts, up, np.zeros(len(pts), int), np.ones(len(pts), bool), robot, AnnotateCfg())
+    idx = np.arange(len(pts))
+    (grown,), _ = _expand([Part(idx, m.surface(idx))], m, np.full(len(pts), "left_ankle_roll_link"))
+    assert abs(grown.center[0] - 0.01) < 2e-3
+    reach_x = np.abs(grown.rotation[0]) @ grown.half_extents  # along the world x
+    assert grown.center[0] + reach_x < 0.05  # unanchored: 0.11
+
+
 def test_candidates_use_the_support_normal_not_the_outward_one():
     # A sole point's outward normal points down, so its support faces up and is kept; a
     # point on top of the foot has a downward support and is dropped, as is the floor band.

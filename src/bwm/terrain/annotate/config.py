@@ -129,10 +129,11 @@ class AnnotateCfg:
     """Largest lateral growth per side of the penetration-safe expansion (the margin)."""
     expand_iters: int = 7
     """Binary-search steps per side (0.1 m / 2^7 ~ 1 mm)."""
-    expand_anchored: bool = False
+    expand_anchored: bool = True
     """Keep each box's centre over the footprint it was fitted to: a side grows at most the
     fitted width further than the opposite side (a toe box a few centimetres behind an edge
-    the motion never comes near otherwise grows the whole margin over it, into the air)."""
+    the motion never comes near otherwise grows the whole margin over it, into the air, its
+    centre off the support; False: every side grows as far as the robot allows)."""
 
     def __post_init__(self) -> None:
         positive = (
