@@ -174,3 +174,26 @@ def test_frame_steps_bound_the_change_between_frames(g1_model):
     joint, root = steps(ClimbIkCfg(frame_step_rad=0.05, frame_step_m=0.01))
     assert free_joint > 0.2
     assert joint <= 0.05 + 1e-9 and root <= 0.01 + 1e-6
+
+
+def test_a_joint_at_its_frame_step_does_not_hold_the_others_back(g1_model):
+    # The same hand sent 44 cm away, bounded to 0.05 rad and 1 cm per frame. Scaling each
+    # whole IK step down to the budget of its most used joint let one joint per frame spend
+    # its budget and froze the rest: after 7 frames the hand was still 20 cm short. Bounded
+    # coordinate by coordinate in the QP, the other joints go on moving (several spend their
+    # budget in one frame) and the hand arrives.
+    box = block(0.5, 1.0, 0.4, 0.7)
+    t, goal = 8, np.array([0.45, 0.45, 0.9])
+    pelvis = (np.tile([0.0, 0.0, 0.75], (t, 1)), np.tile([1.0, 0, 0, 0], (t, 1)))
+    hand = Effector("left_hand_tip", "site", (Move(0.0, 1.0 / FPS, goal),))
+    cfg = ClimbIkCfg(frame_step_rad=0.05, frame_step_m=0.01)
+    m = solve_climb(g1_model, (box,), (hand,), pelvis, pelvis[1], FPS, "t", cfg)
+    model, _ = climb_model(g1_model, (box,))
+    data = mujoco.MjData(model)
+    data.qpos[:] = g1_model.qpos(m.root_pos_w[-1:], m.root_quat_w[-1:], m.joint_pos[-1:])[0]
+    mujoco.mj_kinematics(model, data)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "left_hand_tip")
+    assert np.linalg.norm(data.site_xpos[site] - goal) < 0.01
+    steps = np.abs(np.diff(m.joint_pos, axis=0))
+    assert steps.max() <= 0.05 + 1e-9
+    assert (steps[0] > 0.05 - 1e-6).sum() >= 3

@@ -103,7 +103,8 @@ class ClimbIkCfg:
     """... and for the geoms of the scheduled bodies (negative: a noisy placement may sink
     into its support, as retargeted ones do)."""
     frame_step_rad: float = float("inf")
-    """Largest change of any joint or root angle from one frame to the next ..."""
+    """Largest change of any joint or root angle from one frame to the next (a bound on each
+    coordinate of the frame's IK steps: one that reaches it stops, the others move on) ..."""
     frame_step_m: float = float("inf")
     """... and of the root position. Unbounded, the solution may jump between frames (a
     shoulder turning by a radian, the root by up to 13 cm when a foot or toe leaves the top);
@@ -242,6 +243,32 @@ class _Schedule:
         return cost > 0
 
 
+class _FrameBudget(mink.Limit):
+    """What is left of a frame's step budget, as bounds on every coordinate of the QP's step.
+
+    Scaling a whole step down to the budget of its most used coordinate (`_within`) stops
+    every joint once one of them has spent its budget: a foot leaving its toe rest then crept
+    on at the pace of its ankle and hovered a few centimetres over the top for half a second,
+    which reads as a foot at rest on something. As bounds, the other coordinates keep moving.
+    """
+
+    def __init__(self, budget: np.ndarray) -> None:
+        self.budget = budget
+        self.moved = np.zeros_like(budget)
+
+    def compute_qp_inequalities(
+        self, configuration: mink.Configuration, dt: float
+    ) -> mink.Constraint:
+        """`-budget - moved <= step <= budget - moved` on the bounded coordinates.
+
+        As `G step <= h`, the step being the QP's displacement of the coordinates (any `dt`).
+        """
+        rows = np.eye(len(self.budget))[np.isfinite(self.budget)]
+        budget, moved = rows @ np.nan_to_num(self.budget, posinf=0.0), rows @ self.moved
+        up, down = np.maximum(budget - moved, 0.0), np.maximum(budget + moved, 0.0)
+        return mink.Constraint(G=np.r_[rows, -rows], h=np.r_[up, down])
+
+
 def _within(moved: np.ndarray, vel: np.ndarray, budget: np.ndarray) -> float:
     """Largest scale in [0, 1] of `vel` that keeps `moved + scale * vel` within +-`budget`."""
     room = np.maximum(budget - np.sign(vel) * moved, 0.0)
@@ -329,10 +356,16 @@ def solve_climb(
         moved = np.zeros(model.nv)
         # The first frame starts from the default pose, not from a solved frame: unbounded.
         room = budget if i else np.full(model.nv, np.inf)
+        bound = [_FrameBudget(room)] if np.isfinite(room).any() else []
         for _ in range(cfg.max_iters):
-            vel = mink.solve_ik(conf, tasks, 1.0, "daqp", damping=cfg.damping, limits=limits)
+            for b in bound:
+                b.moved = moved
+            vel = mink.solve_ik(
+                conf, tasks, 1.0, "daqp", damping=cfg.damping, limits=limits + bound
+            )
             # Scaling a step down keeps it inside the limits (their bounds are >= 0).
             vel *= min(1.0, cfg.max_step_rad / max(np.abs(vel).max(), 1e-12))
+            # The QP kept the step within the budget (`_FrameBudget`); this trims its tolerance.
             vel *= _within(moved, vel, room)
             if not vel.any():
                 break

@@ -27,7 +27,7 @@ SYNTH_VERSION = 9
 """Bump when a change alters generated clips, so cached ones are regenerated."""
 NOISE_VERSION = 2
 """Bump when a change alters only the noisy clips."""
-CLIMB_VERSION = 7
+CLIMB_VERSION = 8
 """Bump when a change alters only the tall-box clips (their cache names carry it)."""
 SEAT_RANGE_M = (0.40, 0.50)
 SEAT_HALF_WIDTH_M = 0.16
