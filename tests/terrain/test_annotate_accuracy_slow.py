@@ -18,19 +18,9 @@ REQUIRED = {False: 1.0, True: 0.95}
 """Share of correct clips per noise level."""
 
 
-BELOW_THE_FLOOR = pytest.mark.xfail(
-    reason="noisy tall-box clips: below the 95 % floor, 48 of 50 needed (docs/terrain.md)",
-    strict=False,
-)
-CASES = [
-    pytest.param(kind, noisy, marks=BELOW_THE_FLOOR if (kind, noisy) == ("tallbox", True) else ())
-    for kind in KINDS
-    for noisy in (False, True)
-]
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize(("kind", "noisy"), CASES)
+@pytest.mark.parametrize("noisy", [False, True])
+@pytest.mark.parametrize("kind", KINDS)
 def test_share_of_50_clips_correct(g1_model, kind, noisy):
     rows = [audit_clip(g1_model, kind, seed, noisy) for seed in range(CLIPS_PER_KIND)]
     wrong = [r.seed for r in rows if not r.correct]
@@ -38,10 +28,12 @@ def test_share_of_50_clips_correct(g1_model, kind, noisy):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [4, 9, 22])
+@pytest.mark.parametrize("seed", [4, 9, 16, 17, 19, 22, 27, 28])
 def test_noisy_tall_box_clips_without_spurious_boxes(g1_model, seed):
     # Seed 4: toe rests where a sole capsule dips through the top, one beside a tilted
     # stance; 9: both hands hanging still in the air before the climb; 22: a strip of
-    # twelve placements fitted 8 degrees off level. Each left spurious boxes before.
+    # twelve placements fitted 8 degrees off level; 16: a toe box grown over the front edge;
+    # 17: a foot hovering over the top; 19, 27 and 28: toe rests merged into a tilted strip
+    # after borrowing the top's normal. Each left spurious boxes before.
     verdict = audit_clip(g1_model, "tallbox", seed, True)
     assert verdict.correct, verdict
