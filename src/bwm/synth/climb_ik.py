@@ -253,8 +253,10 @@ class _FrameBudget(mink.Limit):
     """
 
     def __init__(self, budget: np.ndarray) -> None:
-        self.budget = budget
         self.moved = np.zeros_like(budget)
+        # The bounded coordinates' selection and budgets: fixed for the frame, so made once.
+        self._rows = np.eye(len(budget))[np.isfinite(budget)]
+        self._bounded = self._rows @ np.nan_to_num(budget, posinf=0.0)
 
     def compute_qp_inequalities(
         self, configuration: mink.Configuration, dt: float
@@ -263,8 +265,8 @@ class _FrameBudget(mink.Limit):
 
         As `G step <= h`, the step being the QP's displacement of the coordinates (any `dt`).
         """
-        rows = np.eye(len(self.budget))[np.isfinite(self.budget)]
-        budget, moved = rows @ np.nan_to_num(self.budget, posinf=0.0), rows @ self.moved
+        rows, budget = self._rows, self._bounded
+        moved = rows @ self.moved
         up, down = np.maximum(budget - moved, 0.0), np.maximum(budget + moved, 0.0)
         return mink.Constraint(G=np.r_[rows, -rows], h=np.r_[up, down])
 
