@@ -18,13 +18,15 @@
   frames they retarget to, for each tick mode of `--tick` (arrival ticks, the phase-locked
   clock, the fixed clock; `bwm.deploy.tick`) and each step runtime of `--runtime` (the torch
   controller, the exported step under ONNX Runtime), the runtimes alternated run by run;
+  `--loop-cpu` pins the loop to one core (`--rt-priority`: under SCHED_FIFO, needs root) and
+  the stream process and the client to the others, as `bwm serve --cpu --rt-priority` does;
 - `--picture PNG`: both retargets side by side at a few instants (MuJoCo offscreen render),
   the scaled human keypoints drawn as dots on ours.
 
 Usage: python benchmarks/retarget.py --human sub3_largebox_003.pt --height-m 1.941
        [--reference ~/.cache/bwm/samples/raw/sub3_largebox_003_mj.npz] [--picture out.png]
        [--serve-s 30] [--tick arrival phase clock] [--runtime torch onnx] [--serve-only]
-       [--model-preset cpu-small|paper]
+       [--model-preset cpu-small|paper] [--loop-cpu 0 [--rt-priority 50]]
 """
 
 from __future__ import annotations
@@ -191,6 +193,10 @@ def main() -> None:
     ap.add_argument("--model-preset", choices=("cpu-small", "paper"), default="cpu-small",
                     help="network size of the serve latency runs (untrained)")  # fmt: skip
     ap.add_argument("--serve-only", action="store_true", help="skip speed and throughput")
+    ap.add_argument("--loop-cpu", type=int, default=None,
+                    help="serve runs: the loop on this core, the rest on others")  # fmt: skip
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="serve runs: the loop under SCHED_FIFO at this priority")  # fmt: skip
     args = ap.parse_args()
     cores = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") else None
     if cores is not None:
@@ -207,7 +213,14 @@ def main() -> None:
             if cores is not None:  # the loop, the stream's thread and the client: all cores
                 os.sched_setaffinity(0, cores)
             lat = serve_latency(
-                human, height, args.serve_s, args.tick, args.runtime, args.model_preset
+                human,
+                height,
+                args.serve_s,
+                args.tick,
+                args.runtime,
+                args.model_preset,
+                args.loop_cpu,
+                args.rt_priority,
             )
             print_serve(lat, args.tick, args.runtime)
         if args.reference is not None:

@@ -44,11 +44,15 @@ def serve_latency(
     ticks=TICKS,
     runtimes=RUNTIMES,
     preset: str = "cpu-small",
+    loop_cpu: int | None = None,
+    rt_priority: int | None = None,
 ) -> dict:
     """`bwm serve --source human` in-process, streamed the capture as human frames and, as the
     baseline, as the robot frames it retargets to: milliseconds from a frame's arrival to the
     PD target of the control step that first has it in the reference window, and to its end;
-    one run per tick, stream and runtime (the runtimes alternated)."""
+    one run per tick, stream and runtime (the runtimes alternated). With `loop_cpu` the loop
+    runs pinned to that core (and under SCHED_FIFO at `rt_priority`), the stream process and
+    the client on the other cores, as `bwm serve --cpu --rt-priority` runs them."""
     import torch
 
     from bwm.deploy.export import export_onnx
@@ -85,7 +89,9 @@ def serve_latency(
             for kind, msgs in (("human", human_msgs), ("robot", robot_msgs)):
                 for runtime in runtimes:
                     step = _controller(model, onnx if runtime == "onnx" else None)
-                    run = _serve_run(robot, height_m, msgs, seconds, tick, step)
+                    run = _serve_run(
+                        robot, height_m, msgs, seconds, tick, step, loop_cpu, rt_priority
+                    )
                     runs[f"{kind} frames, {tick} tick, {runtime}"] = run
     return runs
 
@@ -126,12 +132,21 @@ its phase against the tick sweeps the whole 20 ms every 4 s, so a run sees every
 
 
 def _serve_run(
-    robot, height_m: float, messages: list[dict], seconds: float, tick: str, controller
+    robot,
+    height_m: float,
+    messages: list[dict],
+    seconds: float,
+    tick: str,
+    controller,
+    loop_cpu: int | None,
+    rt_priority: int | None,
 ) -> dict:
     import json
+    import os
     import subprocess
     import sys
 
+    from bwm.deploy.cores import available_cores, other_cores, pin_loop, unpin
     from bwm.deploy.human_source import LatencyProbe
     from bwm.deploy.loop import LiveLoop, LoopCfg
     from bwm.deploy.plant import SimPlant
@@ -140,7 +155,9 @@ def _serve_run(
 
     plant = SimPlant(robot)
     plant.set_pose(plant.stand_qpos())
-    source = ProcessSource(human_source(robot.name, human_height_m=height_m, port=0))
+    others = other_cores(loop_cpu)
+    build = human_source(robot.name, human_height_m=height_m, port=0)
+    source = ProcessSource(build, cpus=others)
     cfg = LoopCfg(max_duration_s=seconds, tick=TickCfg(mode=TickMode(tick)))
     loop = LiveLoop(controller, source, plant, cfg)
     probe = LatencyProbe(source, loop.log)
@@ -151,8 +168,14 @@ def _serve_run(
         lines = Path(tmp) / "messages.jsonl"
         lines.write_text("".join(json.dumps(m) + "\n" for m in messages))
         argv = [sys.executable, "-c", CLIENT, source.url, str(lines), str(CLIENT_HZ)]
-        client = subprocess.Popen(argv)
-        report = loop.run()
+        pin_client = None if others is None else (lambda: os.sched_setaffinity(0, others))
+        client = subprocess.Popen(argv, preexec_fn=pin_client)
+        cores = available_cores()
+        pin_loop(loop_cpu, rt_priority)
+        try:
+            report = loop.run()
+        finally:
+            unpin(cores)
         client.wait(timeout=30)
     loop.close()
     plant.close()

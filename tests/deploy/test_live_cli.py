@@ -126,3 +126,18 @@ def test_serve_offers_the_three_ticks_and_auto(capsys):
     assert "--tick {auto,arrival,phase,clock}" in text
     with pytest.raises(SystemExit):
         main(["serve", "ckpt.pt", "--tick", "sometimes"])
+
+
+def test_a_core_not_available_is_refused_before_anything_loads(tmp_path):
+    import pytest
+
+    from bwm.cli.play import play, serve
+    from bwm.deploy.cores import available_cores
+    from bwm.errors import BwmInputError
+
+    live = LiveOptions(cpu=max(available_cores()) + 1000)
+    missing = tmp_path / "none.pt"  # never opened: the core is checked first
+    with pytest.raises(BwmInputError, match="--cpu"):
+        play(missing, motion=missing, live=live)
+    with pytest.raises(BwmInputError, match="--cpu"):
+        serve(missing, live=live, viewer_port=None)

@@ -28,7 +28,8 @@ class LiveOptions:
     threads: int = 1
     """Torch threads (1: the one-core deployment budget)."""
     cpu: int | None = None
-    """Pin the whole process to this CPU core (default: let the OS schedule it)."""
+    """Pin the loop to this CPU core (default: let the OS schedule it); `bwm serve`'s stream
+    process then runs on the other cores, so its IK never waits for a step."""
     rt_priority: int | None = None
     """Run the loop under SCHED_FIFO at this priority (1-99; needs root), so other work on the
     machine cannot preempt it (default: normal scheduling)."""
@@ -60,19 +61,23 @@ Live = Annotated[LiveOptions, tyro.conf.OmitArgPrefixes]
 """The shared options as flat flags (`--r-safe`, `--duration-s`, ...)."""
 
 
+def _check_cpu(cpu: int | None) -> None:
+    """Refuse a core the process may not use, before anything is loaded or started."""
+    from bwm.deploy.cores import available_cores
+
+    if cpu is not None and cpu not in available_cores():
+        cores = sorted(available_cores())
+        raise BwmInputError("--cpu", f"core {cpu} is not available", f"name one of {cores}")
+
+
 def _pin(cpu: int | None, rt_priority: int | None) -> None:
     """Optional one-core pinning and real-time (SCHED_FIFO) priority, as a robot PC runs it."""
-    import os
+    from bwm.deploy.cores import pin_loop
 
-    if cpu is not None:
-        os.sched_setaffinity(0, {cpu})
-    if rt_priority is not None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-        except (OSError, AttributeError) as exc:
-            raise BwmInputError(
-                "--rt-priority", f"cannot switch to SCHED_FIFO ({exc})", "run as root or drop it"
-            ) from None
+    try:
+        pin_loop(cpu, rt_priority)
+    except PermissionError as exc:
+        raise BwmInputError("--rt-priority", str(exc), "run as root or drop it") from None
 
 
 def _setup(checkpoint: Path, live: LiveOptions):
@@ -83,6 +88,7 @@ def _setup(checkpoint: Path, live: LiveOptions):
     from bwm.deploy.loop import LoopCfg
     from bwm.deploy.plant import SimPlant
 
+    _check_cpu(live.cpu)
     # The scene the policy trained in (its control period, friction, box slots), not defaults.
     plant = SimPlant.trained(checkpoint, live.robot)
     loop_hz = LoopCfg().control_hz
@@ -304,7 +310,7 @@ def serve(
         raise BwmInputError("--host", str(exc), BIND_FIX) from None
     controller, plant = _setup(checkpoint, live)
     try:
-        stream = _stream(plant.robot, source, stream_in, human_height_m, host, port, token)
+        stream = _stream(plant.robot, source, stream_in, human_height_m, host, port, token, live)
     except OSError as exc:
         raise BwmInputError(
             f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
@@ -323,9 +329,10 @@ def serve(
     return 0
 
 
-def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port: int, token):
+def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port: int, token, live):
     """The command source `serve` asked for (OSError: the address cannot be bound)."""
     if stream_in == "process":
+        from bwm.deploy.cores import other_cores
         from bwm.deploy.stream_process import ProcessSource, human_source, websocket_source
 
         if source == "human":
@@ -334,7 +341,7 @@ def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port
             )
         else:
             build = websocket_source(robot.num_joints, host=host, port=port, token=token)
-        return ProcessSource(build)
+        return ProcessSource(build, cpus=other_cores(live.cpu))
     if source == "human":
         from bwm.deploy.human_source import HumanSource
 

@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from bwm.deploy.cores import available_cores, pin_process
 from bwm.deploy.guard import check_bind
 from bwm.deploy.sources import Frame, Poll, SourceStats, WebSocketSource
 from bwm.deploy.worker import Worker
@@ -104,6 +105,7 @@ class ProcessSource:
         max_batches: int = 4,
         max_frames_per_batch: int = 32,
         flush_s: float = 0.05,
+        cpus: frozenset[int] | None = None,
     ) -> None:
         """Start the stream process; returns once it listens (see `.port`).
 
@@ -113,15 +115,23 @@ class ProcessSource:
             max_frames_per_batch: Newest frames a batch carries at most (the loop jumps a
                 stream more than look-ahead + 10 frames ahead forward anyway).
             flush_s: Longest time between two batches while counters change.
+            cpus: Cores the stream process and all its threads run on (None: those of the
+                parent); with the loop pinned to a core, the others (`bwm.deploy.cores`).
 
         Raises:
             OSError: The address cannot be bound (port in use).
+            ValueError: Bad batch limits, or `cpus` empty or not all available.
         """
         if min(max_batches, max_frames_per_batch) < 1 or flush_s <= 0:
             raise ValueError("batch limits must be >= 1 and flush_s > 0")
+        if cpus is not None and not (cpus and frozenset(cpus) <= available_cores()):
+            raise ValueError(f"cpus must be some of {sorted(available_cores())}, not {cpus}")
         self.max_batches = max_batches
         self._worker = Worker(
-            _serve, (build, max_frames_per_batch, flush_s), inbox_size=1, outbox_size=max_batches
+            _serve,
+            (build, max_frames_per_batch, flush_s, cpus),
+            inbox_size=1,
+            outbox_size=max_batches,
         )
         info = self._worker.info
         self.host, self.port, self.num_joints = info["host"], info["port"], info["num_joints"]
@@ -201,10 +211,12 @@ class ProcessSource:
                 self.stats = _stats(batch.stats)
 
 
-def _serve(build, max_frames: int, flush_s: float, *, inbox, outbox, ready) -> None:
+def _serve(build, max_frames: int, flush_s: float, cpus, *, inbox, outbox, ready) -> None:
     """The stream process: serve until the parent sends None, forwarding batches."""
     from threadpoolctl import threadpool_limits
 
+    if cpus is not None:  # first: every thread started below inherits it
+        pin_process(cpus)
     source = build()
     # After the build, which loads the IK's BLAS libraries: on small matrices more threads only
     # add jitter, and idle OpenBLAS threads spin, taking a core from the loop after each frame.
