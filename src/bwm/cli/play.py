@@ -63,8 +63,12 @@ Live = Annotated[LiveOptions, tyro.conf.OmitArgPrefixes]
 
 def _check_cpu(cpu: int | None) -> None:
     """Refuse a core the process may not use, before anything is loaded or started."""
+    import os
+
     from bwm.deploy.cores import available_cores
 
+    if cpu is not None and not hasattr(os, "sched_setaffinity"):
+        raise BwmInputError("--cpu", "this system cannot pin threads to cores", "drop --cpu")
     if cpu is not None and cpu not in available_cores():
         cores = sorted(available_cores())
         raise BwmInputError("--cpu", f"core {cpu} is not available", f"name one of {cores}")
