@@ -62,16 +62,14 @@ Live = Annotated[LiveOptions, tyro.conf.OmitArgPrefixes]
 
 
 def _check_cpu(cpu: int | None) -> None:
-    """Refuse a core the process may not use, before anything is loaded or started."""
-    import os
+    """Refuse a core the loop cannot be pinned to, before anything is loaded or started."""
+    from bwm.deploy.cores import check_core
 
-    from bwm.deploy.cores import available_cores
-
-    if cpu is not None and not hasattr(os, "sched_setaffinity"):
-        raise BwmInputError("--cpu", "this system cannot pin threads to cores", "drop --cpu")
-    if cpu is not None and cpu not in available_cores():
-        cores = sorted(available_cores())
-        raise BwmInputError("--cpu", f"core {cpu} is not available", f"name one of {cores}")
+    if cpu is not None:
+        try:
+            check_core(cpu)
+        except ValueError as exc:
+            raise BwmInputError("--cpu", str(exc), "name an available core or drop --cpu") from None
 
 
 def _pin(cpu: int | None, rt_priority: int | None) -> None:
@@ -303,6 +301,7 @@ def serve(
     """
     import dataclasses
 
+    from bwm.deploy.cores import other_cores
     from bwm.deploy.guard import BIND_FIX, check_bind, resolve_token
     from bwm.deploy.loop import LiveLoop
     from bwm.deploy.tick import TickMode
@@ -314,7 +313,8 @@ def serve(
         raise BwmInputError("--host", str(exc), BIND_FIX) from None
     controller, plant = _setup(checkpoint, live)
     try:
-        stream = _stream(plant.robot, source, stream_in, human_height_m, host, port, token, live)
+        cpus = other_cores(live.cpu)  # the stream process off the loop's core
+        stream = _stream(plant.robot, source, stream_in, human_height_m, host, port, token, cpus)
     except OSError as exc:
         raise BwmInputError(
             f"{host}:{port}", f"cannot listen ({exc})", "pick a free --port"
@@ -333,10 +333,9 @@ def serve(
     return 0
 
 
-def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port: int, token, live):
+def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port: int, token, cpus):
     """The command source `serve` asked for (OSError: the address cannot be bound)."""
     if stream_in == "process":
-        from bwm.deploy.cores import other_cores
         from bwm.deploy.stream_process import ProcessSource, human_source, websocket_source
 
         if source == "human":
@@ -345,7 +344,7 @@ def _stream(robot, source: str, stream_in: str, height_m: float, host: str, port
             )
         else:
             build = websocket_source(robot.num_joints, host=host, port=port, token=token)
-        return ProcessSource(build, cpus=other_cores(live.cpu))
+        return ProcessSource(build, cpus=cpus)
     if source == "human":
         from bwm.deploy.human_source import HumanSource
 

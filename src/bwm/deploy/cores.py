@@ -33,6 +33,14 @@ def other_cores(cpu: int | None) -> frozenset[int] | None:
     return available_cores() - {cpu} or None
 
 
+def check_core(cpu: int) -> None:
+    """Raise ValueError unless the calling thread can be pinned to core `cpu`."""
+    if not hasattr(os, "sched_setaffinity"):
+        raise ValueError("this system cannot pin threads to cores")
+    if cpu not in available_cores():
+        raise ValueError(f"core {cpu} is not available (cores: {sorted(available_cores())})")
+
+
 def pin_loop(cpu: int | None, rt_priority: int | None) -> None:
     """Pin the calling thread to `cpu` and/or run it under SCHED_FIFO at `rt_priority`.
 
@@ -43,12 +51,11 @@ def pin_loop(cpu: int | None, rt_priority: int | None) -> None:
         rt_priority: SCHED_FIFO priority, 1-99 (None: leave the scheduling as it is).
 
     Raises:
-        ValueError: `cpu` is not among `available_cores()`.
+        ValueError: `cpu` cannot be pinned to (`check_core`).
         PermissionError: SCHED_FIFO was refused (it needs root or CAP_SYS_NICE).
     """
     if cpu is not None:
-        if cpu not in available_cores():
-            raise ValueError(f"core {cpu} is not available (cores: {sorted(available_cores())})")
+        check_core(cpu)
         os.sched_setaffinity(0, {cpu})
     if rt_priority is not None:
         try:
