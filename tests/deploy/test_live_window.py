@@ -69,3 +69,24 @@ def test_ring_buffer_keeps_the_last_frames(g1):
     assert out.root_pos_w[0] == 30.0
     buf.gather(3, *out)
     assert out.root_pos_w[0] == 24.0
+
+
+def test_take_of_a_range_equals_frame_by_frame_gathers(g1):
+    motion = standing_motion(g1, num_frames=30)
+    rng = np.random.default_rng(0)
+    buf = FrameBuffer(16, g1.num_joints)
+    for i in range(20):  # wraps the ring: frames 4 .. 19 kept
+        quat = rng.normal(size=4)
+        buf.push(
+            Frame(motion.root_pos_w[i] + i * 0.01, quat / np.linalg.norm(quat), motion.joint_pos[i])
+        )
+    for first in (0, 6, 15, 18):  # before the oldest, inside, across the newest, past it
+        pos, mat, joints = np.zeros((11, 3)), np.zeros((11, 3, 3)), np.zeros((11, g1.num_joints))
+        buf.take(first, pos, mat, joints)
+        for row in range(11):
+            out = Frame(np.zeros(3), np.zeros(4), np.zeros(g1.num_joints))
+            buf.gather(first + row, *out)
+            np.testing.assert_array_equal(pos[row], out.root_pos_w)
+            np.testing.assert_array_equal(joints[row], out.joint_pos)
+            expected = quat_to_mat(torch.from_numpy(out.root_quat_w)).numpy()
+            np.testing.assert_allclose(mat[row], expected, atol=1e-12)

@@ -19,12 +19,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 import torch
 
 from bwm.deploy.sources import Frame
 from bwm.observations import mask_block_iv, reference_window
-from bwm.tmath import quat_to_mat
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,13 +46,19 @@ class WindowCfg:
 
 
 class FrameBuffer:
-    """The last `capacity` frames of a stream, indexed by arrival count (0, 1, 2, ...)."""
+    """The last `capacity` frames of a stream, indexed by arrival count (0, 1, 2, ...).
+
+    Each frame's root rotation matrix is made once, when it is pushed (`mujoco.mju_quat2Mat`,
+    a microsecond), so building a window takes the W + 1 frames it reads in a few array gathers
+    instead of converting W + 1 quaternions at every step.
+    """
 
     def __init__(self, capacity: int, num_joints: int) -> None:
         """Allocate the ring once."""
         self.capacity = capacity
         self.pos = np.zeros((capacity, 3))
         self.quat = np.zeros((capacity, 4))
+        self.mat = np.zeros((capacity, 3, 3))
         self.joints = np.zeros((capacity, num_joints))
         self.count = 0
 
@@ -70,22 +76,34 @@ class FrameBuffer:
         """Append one frame, overwriting the oldest when full."""
         i = self.count % self.capacity
         self.pos[i], self.quat[i], self.joints[i] = frame
+        mujoco.mju_quat2Mat(self.mat[i].reshape(9), self.quat[i])
         self.count += 1
 
     def clear(self) -> None:
         """Forget every frame (a new stream starts at index 0)."""
         self.count = 0
 
+    def take(self, first: int, pos: np.ndarray, mat: np.ndarray, joints: np.ndarray) -> None:
+        """Write frames first, first + 1, ... into the rows of pos (n, 3), mat (n, 3, 3), joints.
+
+        Indices before the oldest kept frame are clamped to it; past the newest frame joints and
+        orientation hold and the root continues at the newest frame-to-frame displacement.
+        """
+        n, index = self.newest, np.arange(first, first + len(pos))
+        rows = np.clip(index, self.oldest, n) % self.capacity
+        self.pos.take(rows, axis=0, out=pos)
+        self.mat.take(rows, axis=0, out=mat)
+        self.joints.take(rows, axis=0, out=joints)
+        if index[-1] > n > self.oldest:
+            # Constant velocity: the newest displacement, repeated once per frame ahead.
+            step = self.pos[n % self.capacity] - self.pos[(n - 1) % self.capacity]
+            pos += np.maximum(index - n, 0)[:, None] * step
+
     def gather(self, index: int, pos: np.ndarray, quat: np.ndarray, joints: np.ndarray) -> None:
-        """Write frame `index` into the given rows, extrapolating past the newest frame."""
-        n = self.newest
-        i = min(max(index, self.oldest), n)
-        r = i % self.capacity
-        pos[:], quat[:], joints[:] = self.pos[r], self.quat[r], self.joints[r]
-        ahead = index - n
-        if ahead > 0 and n > self.oldest:
-            # Constant velocity: the newest displacement, repeated `ahead` times.
-            pos += ahead * (self.pos[n % self.capacity] - self.pos[(n - 1) % self.capacity])
+        """Write frame `index` into the given rows as `take` does, with its quaternion."""
+        mat = np.empty((1, 3, 3))
+        self.take(index, pos[None], mat, joints[None])
+        quat[:] = self.quat[min(max(index, self.oldest), self.newest) % self.capacity]
 
 
 class WindowBuilder:
@@ -96,7 +114,7 @@ class WindowBuilder:
         self.cfg = cfg
         n = cfg.window_frames + 1
         self._pos = np.zeros((n, 3))
-        self._quat = np.zeros((n, 4))
+        self._mat = np.zeros((n, 3, 3))
         self._joints = np.zeros((n, num_joints))
         self._num_joints = num_joints
         self._hidden = torch.zeros(1, dtype=torch.bool)
@@ -119,11 +137,10 @@ class WindowBuilder:
         Returns:
             (1, W * 44) float32, block (iv) zero.
         """
-        for row in range(self._pos.shape[0]):
-            buffer.gather(current + row, self._pos[row], self._quat[row], self._joints[row])
+        buffer.take(current, self._pos, self._mat, self._joints)
         f32 = torch.float32
         pos = torch.from_numpy(self._pos).to(f32)
-        mat = quat_to_mat(torch.from_numpy(self._quat).to(f32))
+        mat = torch.from_numpy(self._mat).to(f32)
         joints = torch.from_numpy(self._joints).to(f32)
         clean = reference_window(
             joints[None, 1:],
