@@ -1,11 +1,13 @@
-"""A spawned worker process talking to its parent through two queues, with a start handshake.
+"""A spawned worker process talking to its parent through two channels, with a start handshake.
 
 The live loop keeps work that can arrive at any rate (a network stream, its parsing, IK) out of
 its own interpreter, whose lock it needs every 20 ms: such work runs in a worker process. The
 parent writes to the worker's bounded `inbox` and reads its `outbox` without blocking
 (`get_nowait`), or waiting with a timeout (`get`: the loop's arrival ticks wait for the next
 frame this way), so the loop's side of the exchange costs one pipe read, whatever the worker
-does.
+does. The outbox is a `Channel`: the worker's thread that puts a message writes it to the pipe
+itself, where a `multiprocessing.Queue` hands it to a feeder thread first (one more thread to
+wake on the way of every frame to the loop).
 
 Protocol: the worker's `main(*args, inbox, outbox, ready)` builds what it needs and calls
 `ready(info)` once (the parent's constructor waits for it and returns `info`); the parent's
@@ -23,6 +25,54 @@ from collections.abc import Callable
 from typing import Any
 
 _READY, _FAILED = "ready", "failed"
+
+
+class Channel:
+    """A one-way pipe of at most `maxsize` messages in flight; `put` writes in the caller's thread.
+
+    The `multiprocessing.Queue` interface the worker uses (`put`, `get`, `get_nowait`, raising
+    `queue.Empty`), without the feeder thread: a full channel makes `put` wait until the reader
+    takes a message. Any number of threads of one process may put; one process reads.
+    """
+
+    def __init__(self, ctx, maxsize: int = 0) -> None:
+        """A channel in multiprocessing context `ctx`.
+
+        Args:
+            ctx: A `multiprocessing` context (the worker's: spawn).
+            maxsize: Messages in flight at most (0: no count; the pipe's buffer still bounds the
+                bytes, so a writer waits when the reader takes nothing for long).
+        """
+        self._reader, self._writer = ctx.Pipe(duplex=False)
+        self._slots = ctx.BoundedSemaphore(maxsize) if maxsize > 0 else None
+        self._write_lock = ctx.Lock()
+
+    def put(self, message: Any) -> None:
+        """Send `message` (picklable), waiting while `maxsize` messages are unread."""
+        if self._slots is not None:
+            self._slots.acquire()
+        with self._write_lock:
+            self._writer.send(message)
+
+    def get(self, timeout: float | None = None) -> Any:
+        """The next message, waiting up to `timeout` seconds (None: for ever).
+
+        Raises:
+            queue.Empty: Nothing came in time.
+        """
+        try:
+            if not self._reader.poll(timeout):
+                raise queue.Empty
+            message = self._reader.recv()
+        except (EOFError, OSError):  # the writer is gone: nothing more will come
+            raise queue.Empty from None
+        if self._slots is not None:
+            self._slots.release()
+        return message
+
+    def get_nowait(self) -> Any:
+        """The next message if one is there; raises `queue.Empty` at once otherwise."""
+        return self.get(0.0)
 
 
 class Worker:
@@ -52,7 +102,7 @@ class Worker:
         """
         ctx = multiprocessing.get_context("spawn")  # no fork of a process running threads
         self.inbox = ctx.Queue(maxsize=inbox_size)
-        self.outbox = ctx.Queue(maxsize=outbox_size)
+        self.outbox = Channel(ctx, outbox_size)
         self.process = ctx.Process(
             target=_run, args=(main, args, self.inbox, self.outbox), daemon=True
         )
