@@ -175,3 +175,40 @@ def test_a_batch_never_counts_a_frame_it_does_not_carry():
         batch = _batch(source, 10, None)
         delivered += len(_unpack(batch.frames, J)[0])
         assert batch.stats is not None and batch.stats[0] <= delivered
+
+
+def test_the_receiving_thread_sends_when_a_slot_is_free_else_leaves_it_to_the_forwarder():
+    import multiprocessing
+    import queue
+    import threading
+
+    from bwm.deploy.sources import WebSocketSource
+    from bwm.deploy.stream_process import _Forwarder, _unpack
+    from bwm.deploy.worker import Channel
+
+    source = WebSocketSource(J, port=0)
+    outbox = Channel(multiprocessing.get_context("spawn"), 1)
+    forward = _Forwarder(source, outbox, 32)
+    source.on_queued = forward.now
+    try:
+        source.receive(frame(0))  # a free slot: sent by this thread, `arrived` left unset
+        assert not source.arrived.is_set()
+        assert len(_unpack(outbox.get(1.0).frames, J)[0]) == 1
+        source.receive(frame(1))  # sent: the slot is taken again
+        source.receive(frame(2))  # no slot: queued, and the forwarder is woken
+        assert source.arrived.is_set()
+        source.arrived.clear()
+        with forward.lock:  # a send under way elsewhere: this thread does not wait for it
+            source.receive(frame(3))
+        assert source.arrived.is_set()
+        assert len(_unpack(outbox.get(1.0).frames, J)[0]) == 1  # frame 1
+        with pytest.raises(queue.Empty):
+            outbox.get_nowait()
+        stop = threading.Event()
+        stop.set()
+        forward.run(stop, 0.01)  # stopped: sends nothing
+        assert forward.now()  # a free slot now: frames 2 and 3 go together, in order
+        rows, times = _unpack(outbox.get(1.0).frames, J)
+        assert len(rows) == 2 and times[0][1] < times[1][1]
+    finally:
+        source.close()

@@ -29,6 +29,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -195,7 +196,12 @@ class WebSocketSource:
         self._frame_queued = threading.Condition(self._lock)
         """Notified whenever a frame joins the queue (`wait_frame` waits on it)."""
         self.arrived = threading.Event()
-        """Set whenever a valid message joins the queue (a forwarding thread waits on it)."""
+        """Set whenever a valid message joins the queue and `on_queued` did not take it (a
+        forwarding thread waits on it)."""
+        self.on_queued: Callable[[], bool] | None = None
+        """Called by the receiving thread after a valid message joined the queue; True: it took
+        the queue's messages, and `arrived` is not set (the stream process forwards them from
+        there at once when it can, without waking another thread)."""
         self.polled_arrivals: list[tuple[float, float, float]] = []
         """(arrived, ready, polled) perf_counter times of the frames the last `poll` returned."""
         self._last_seq: int | None = None
@@ -325,7 +331,8 @@ class WebSocketSource:
             self.stats.accepted += 1
             if kind == "frame":
                 self._frame_queued.notify_all()
-        self.arrived.set()
+        if self.on_queued is None or not self.on_queued():
+            self.arrived.set()
 
     def _first_frame_ready(self) -> float | None:
         """Ready time of the oldest queued frame (None: none); call with the lock held."""

@@ -2,14 +2,14 @@
 
 `ProcessSource` runs a `WebSocketSource` (or `HumanSource`) in a worker process
 (`bwm.deploy.worker`): receiving, JSON parsing, the guard's token, size and rate checks,
-validation, `seq` ordering and, for human frames, retargeting all happen there. A forwarding
-thread in that process wakes when a valid message is queued (and every `flush_s` to pass on
-the drop counters), drains the source and sends one `Batch`, of at most
+validation, `seq` ordering and, for human frames, retargeting all happen there. The thread
+that queued a valid message drains the source and sends one `Batch`, of at most
 `max_frames_per_batch` frames (the newest: older ones are counted as "overflow"), through a
-queue of at most `max_batches` batches. When the loop falls behind, that queue is full, the
-forwarder waits, and meanwhile frames pile up in the source's own bounded queue, so the next
-batch carries the newest frames: latest frames win, which is what a teleoperation stream
-wants (an old pose is worth nothing once a newer one is there).
+channel of at most `max_batches` batches, when a slot is free; otherwise a forwarding thread
+does it (it also wakes every `flush_s` to pass on the drop counters). When the loop falls
+behind, the channel is full, the forwarder waits, and meanwhile frames pile up in the source's
+own bounded queue, so the next batch carries the newest frames: latest frames win, which is
+what a teleoperation stream wants (an old pose is worth nothing once a newer one is there).
 
 The loop's `poll` takes at most `max_batches` batches with non-blocking reads: its work per
 tick is bounded whatever arrives on the socket, and a flood of garbage costs the loop's
@@ -228,29 +228,69 @@ def _serve(build, max_frames: int, flush_s: float, cpus, *, inbox, outbox, ready
         {"host": source.host, "port": source.port, "num_joints": source.num_joints, "human": human}
     )
     stop = threading.Event()
-    forwarder = threading.Thread(
-        target=_forward, args=(source, outbox, stop, max_frames, flush_s), daemon=True
-    )
+    forward = _Forwarder(source, outbox, max_frames)
+    source.on_queued = forward.now
+    forwarder = threading.Thread(target=forward.run, args=(stop, flush_s), daemon=True)
     forwarder.start()
     while inbox.get() is not None:
         pass
+    source.on_queued = None
     source.close()
     stop.set()
     source.arrived.set()
     forwarder.join()
-    outbox.put(_batch(source, max_frames, None))  # what is left
-    outbox.put(_batch(source, max_frames, None))  # the final counts, that drain included
+    with forward.lock:  # after any send a receiving thread still had under way
+        outbox.put(_batch(source, max_frames, None))  # what is left
+        outbox.put(_batch(source, max_frames, None))  # the final counts, that drain included
 
 
-def _forward(source, outbox, stop: threading.Event, max_frames: int, flush_s: float) -> None:
-    last = None
-    while not stop.is_set():
-        source.arrived.wait(flush_s)
-        source.arrived.clear()  # before draining: a message queued after this sets it again
-        batch = _batch(source, max_frames, last)
+class _Forwarder:
+    """Sends what the source queued to the loop as batches, from the receiving thread when it can.
+
+    `now` runs in the thread that just queued a message (after a human frame's IK): it sends at
+    once if the outbox has a free slot and no other send is under way, so a frame reaches the
+    loop without waking another thread. Otherwise (the loop is behind, or a send is going on)
+    it returns at once and the source sets `arrived`, which wakes `run`, the forwarding
+    thread, to send it, waiting for a slot while the loop is behind (latest frames win, see
+    the module docstring); `run` also wakes every `flush_s` to pass on the counters. One lock
+    orders the sends, so batches leave in the order they were drained.
+    """
+
+    def __init__(self, source, outbox, max_frames: int) -> None:
+        self.source, self.outbox, self.max_frames = source, outbox, max_frames
+        self.lock = threading.Lock()
+        """Held by whoever drains and sends."""
+        self._last = None  # the counters sent last
+
+    def _make(self) -> Batch | None:
+        batch = _batch(self.source, self.max_frames, self._last)
         if batch.frames or batch.switch or batch.r_safe is not None or batch.stats is not None:
-            outbox.put(batch)  # waits while the loop is behind (the source's queue fills)
-            last = batch.stats or last
+            self._last = batch.stats or self._last
+            return batch
+        return None
+
+    def now(self) -> bool:
+        """Send what is queued if that needs no waiting (the receiving thread's call).
+
+        Returns:
+            True if it was sent (or there was nothing to send), False if it is left for `run`.
+        """
+        if not self.lock.acquire(blocking=False):
+            return False
+        try:
+            return self.outbox.offer(self._make)
+        finally:
+            self.lock.release()
+
+    def run(self, stop: threading.Event, flush_s: float) -> None:
+        """The forwarding thread: send what `now` could not, and the counters' changes."""
+        while not stop.is_set():
+            self.source.arrived.wait(flush_s)
+            self.source.arrived.clear()  # before draining: a message queued later sets it again
+            with self.lock:
+                batch = self._make()
+                if batch is not None:
+                    self.outbox.put(batch)  # waits while the loop is behind
 
 
 def _batch(source, max_frames: int, last) -> Batch:

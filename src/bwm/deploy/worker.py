@@ -54,6 +54,23 @@ class Channel:
         with self._write_lock:
             self._writer.send(message)
 
+    def offer(self, make: Callable[[], Any]) -> bool:
+        """Send `make()`'s message if a slot is free now (never waits); False if none was.
+
+        The message is made only once the slot is held, so a caller can drain what it sends
+        (a `make` returning None sends nothing and frees the slot).
+        """
+        if self._slots is not None and not self._slots.acquire(block=False):
+            return False
+        message = make()
+        if message is None:
+            if self._slots is not None:
+                self._slots.release()
+            return True
+        with self._write_lock:
+            self._writer.send(message)
+        return True
+
     def get(self, timeout: float | None = None) -> Any:
         """The next message, waiting up to `timeout` seconds (None: for ever).
 
