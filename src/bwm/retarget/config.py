@@ -167,8 +167,11 @@ class RetargetConfig:
     """Foot-contact detection and locking."""
     checks: FrameChecks = FrameChecks()
     """Bad-frame rejection."""
-    iterations: int = 3
-    """IK iterations per frame (warm-started from the previous frame's solution)."""
+    iterations: int = 2
+    """IK iterations per frame (warm-started from the previous frame's solution). Against
+    holosoma's retarget of an OMOMO take, 2 gave the same keypoint distance, floor and self
+    penetration as 3 (4.35 cm, 0.52 cm, 0; sliding 3.2 against 3.3 cm/s) in two thirds of the
+    time, and 1 nearly the same (4.37 cm, sliding 3.9 cm/s; docs/retargeting.md)."""
     first_frame_iterations: int = 60
     """Iterations on the first frame, which starts from the default pose."""
     floor_margin_m: float = 0.0

@@ -1,7 +1,7 @@
 """The retargeter's row limits: sole points above the floor, collision geoms apart.
 
 Both write their rows straight into the QP's buffers (`fill`), with as few calls per IK
-iteration as the arithmetic allows: on a frame of 3 iterations the per-call overhead of MuJoCo
+iteration as the arithmetic allows: on a frame of 2 iterations the per-call overhead of MuJoCo
 and numpy on these small arrays is most of the cost, not the arithmetic.
 """
 

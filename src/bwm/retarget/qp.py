@@ -3,7 +3,7 @@
 `mink.solve_ik` rebuilds the whole QP per call: it allocates and stacks every task's weighted
 Jacobian, builds each limit's rows from scratch (the joint-range and joint-speed rows are
 constant matrices, rebuilt every time), wraps the result in a qpsolvers problem and checks the
-configuration against its limits. On a frame of 3 iterations that Python overhead is most of
+configuration against its limits. On a frame of 2 iterations that Python overhead is most of
 the time. `RetargetQP` computes the same objective and constraints (same arithmetic, same row
 order) into buffers allocated once and hands them to DAQP directly (or to any other qpsolvers
 solver), so its solution is the one `mink.solve_ik` returns.
