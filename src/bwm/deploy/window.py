@@ -90,7 +90,7 @@ class FrameBuffer:
         orientation hold and the root continues at the newest frame-to-frame displacement.
         """
         n, index = self.newest, np.arange(first, first + len(pos))
-        rows = np.clip(index, self.oldest, n) % self.capacity
+        rows = self._rows(index)
         self.pos.take(rows, axis=0, out=pos)
         self.mat.take(rows, axis=0, out=mat)
         self.joints.take(rows, axis=0, out=joints)
@@ -103,7 +103,11 @@ class FrameBuffer:
         """Write frame `index` into the given rows as `take` does, with its quaternion."""
         mat = np.empty((1, 3, 3))
         self.take(index, pos[None], mat, joints[None])
-        quat[:] = self.quat[min(max(index, self.oldest), self.newest) % self.capacity]
+        quat[:] = self.quat[self._rows(index)]
+
+    def _rows(self, index: int | np.ndarray) -> np.ndarray:
+        """Ring rows of frame indices (int or array), clamped to the kept frames."""
+        return np.clip(index, self.oldest, self.newest) % self.capacity
 
 
 class WindowBuilder:

@@ -51,8 +51,7 @@ class Channel:
         """Send `message` (picklable), waiting while `maxsize` messages are unread."""
         if self._slots is not None:
             self._slots.acquire()
-        with self._write_lock:
-            self._writer.send(message)
+        self._send(message)
 
     def offer(self, make: Callable[[], Any]) -> bool:
         """Send `make()`'s message if a slot is free now (never waits); False if none was.
@@ -67,9 +66,12 @@ class Channel:
             if self._slots is not None:
                 self._slots.release()
             return True
-        with self._write_lock:
-            self._writer.send(message)
+        self._send(message)
         return True
+
+    def _send(self, message: Any) -> None:
+        with self._write_lock:  # one whole message at a time, whichever thread sends
+            self._writer.send(message)
 
     def get(self, timeout: float | None = None) -> Any:
         """The next message, waiting up to `timeout` seconds (None: for ever).
