@@ -33,6 +33,9 @@ register_command(
 register_command(
     "data peers", "bwm.cli.data", "peers", "Fetch the released peer policies (holosoma ONNX)."
 )
+register_command(
+    "data humans", "bwm.cli.data", "humans", "Fetch the real human captures (OMOMO, climbs)."
+)
 register_command("motion info", "bwm.cli.motion", "info", "Summarise and validate motion files.")
 register_command("motion convert", "bwm.cli.motion", "convert", "Convert a motion file.")
 register_command("train", "bwm.cli.train", "train", "Train a policy with sequence-level PPO.")
