@@ -47,35 +47,61 @@ class FileResult:
     """Retargeting time (not counting reading and writing)."""
 
 
+def _read(path: Path, height_m: float | None):
+    """The capture, the height to scale it by and where that came from, and its boxes if any."""
+    from bwm.retarget.captures import (
+        CLIMB_HEIGHT_M,
+        capture_boxes,
+        is_climb_capture,
+        read_climb_capture,
+    )
+    from bwm.retarget.readers import estimate_height_m, read_human
+
+    climb = is_climb_capture(path)
+    human = read_climb_capture(path) if climb else read_human(path)
+    boxes = capture_boxes(path) if climb else None  # read first: a bad box fails fast
+    if human.height_m is not None:
+        return human, human.height_m, "file", boxes
+    if height_m is not None:
+        return human, height_m, "argument", boxes
+    if climb:
+        return human, CLIMB_HEIGHT_M, "format", boxes
+    return human, estimate_height_m(human.keypoints_w), "estimated", boxes
+
+
 def retarget_file(
     path: Path, out_dir: Path, config: RetargetConfig, height_m: float | None, fps: float
 ) -> FileResult:
-    """Read, retarget, resample and write one capture; bad input becomes `FileResult.error`."""
+    """Read, retarget, resample and write one capture; bad input becomes `FileResult.error`.
+
+    A climb capture's boxes, scaled as the human is, are written beside the clip as its
+    terrain (`bwm.retarget.captures`), and the clip is labelled a platform clip.
+    """
     import time
 
     from bwm.motion.io import write_npz
     from bwm.motion.kinematics import forward_kinematics
     from bwm.motion.resample import resample
     from bwm.motion.validate import findings
+    from bwm.retarget.captures import scaled_terrain
     from bwm.retarget.clip import retarget_human
-    from bwm.retarget.readers import estimate_height_m, read_human
     from bwm.robots import get_robot
     from bwm.robots.model import RobotModel
+    from bwm.terrain import save_terrain
 
     try:
-        human = read_human(path)
-        if human.height_m is not None:
-            height, source = human.height_m, "file"
-        elif height_m is not None:
-            height, source = height_m, "argument"
-        else:
-            height, source = estimate_height_m(human.keypoints_w), "estimated"
+        human, height, source, boxes = _read(path, height_m)
         robot = get_robot("g1")
         start = time.perf_counter()
         motion, report = retarget_human(robot, human, config, height_m=height)
         seconds = time.perf_counter() - start
         motion = resample(motion, fps) if motion.fps != fps else motion
         rm = RobotModel.build(robot)
+        terrain = None
+        if boxes is not None:
+            terrain = f"{motion.name}.terrain.json"
+            scaled = scaled_terrain(boxes, config.robot_height_m / height)
+            save_terrain(scaled, out_dir / terrain)
         write_npz(out_dir / f"{motion.name}.npz", motion, rm)
     except BwmInputError as exc:
         return FileResult(str(path), error=str(exc))
@@ -88,6 +114,8 @@ def retarget_file(
         motion=f"{motion.name}.npz",
         num_frames=motion.num_frames,
         duration_s=motion.duration_s,
+        terrain=terrain,
+        label="platform" if boxes is not None else None,
         source=f"retargeted from {path.name} ({human.skeleton}, height {height:.3f} m)",
     )
     return FileResult(str(path), clip, None, height, source, lines, report.num_frames, seconds)
