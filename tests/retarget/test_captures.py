@@ -41,6 +41,23 @@ def test_the_layout_has_53_joints_and_every_keypoint_with_hands():
     assert MOCAP_53.keypoint_joints["right_wrist"] == "RightHand"
 
 
+def test_the_pelvis_frame_has_an_up_axis_although_hips_sit_between_the_legs():
+    # In this layout Hips is the UpLegs' midpoint; the pelvis frame's up axis runs from that
+    # midpoint to the pelvis keypoint, so the pelvis keypoint must lie above it.
+    joints = np.zeros((53, 3))
+    at = {n: i for i, n in enumerate(MOCAP_53_JOINTS)}
+    joints[at["LeftUpLeg"]], joints[at["RightUpLeg"]] = [0, 0.1, 0.9], [0, -0.1, 0.9]
+    joints[at["Hips"]], joints[at["Spine"]], joints[at["Spine1"]] = (
+        [0, 0, 0.9],
+        [0, 0, 0.98],
+        [0, 0, 1.2],
+    )
+    kp = MOCAP_53.keypoints(joints)
+    mid = (kp[ALL_KEYPOINTS.index("left_hip")] + kp[ALL_KEYPOINTS.index("right_hip")]) / 2
+    np.testing.assert_allclose(kp[ALL_KEYPOINTS.index("pelvis")] - mid, [0, 0, 0.08], atol=1e-12)
+    assert kp[ALL_KEYPOINTS.index("spine")][2] == pytest.approx(1.2)
+
+
 @pytest.mark.parametrize("yaw", [0.0, 0.3, -1.2, np.pi / 2])
 def test_a_box_is_recovered_from_its_corners(yaw):
     half = np.array([0.24, 0.8, 0.475])
@@ -94,7 +111,7 @@ def test_a_capture_folder_reads_into_keypoints_and_boxes(tmp_path):
     assert human.fps == 120.0 and human.height_m is None  # the format's height is a default
     raw = np.load(tmp_path / "cap_joint_positions_f0-5.npy")
     np.testing.assert_array_equal(
-        human.keypoints_w[:, ALL_KEYPOINTS.index("pelvis")], raw[:, MOCAP_53_JOINTS.index("Hips")]
+        human.keypoints_w[:, ALL_KEYPOINTS.index("pelvis")], raw[:, MOCAP_53_JOINTS.index("Spine")]
     )
     (box,) = capture_boxes(tmp_path).boxes
     assert box.top_center[2] == pytest.approx(0.4)
@@ -108,3 +125,32 @@ def test_bad_capture_folders_give_one_clear_error(tmp_path):
         read_climb_capture(tmp_path)
     with pytest.raises(BwmInputError, match="no box_models"):
         capture_boxes(tmp_path)
+
+
+@pytest.mark.parametrize("lift_m", [0.0, 0.03, 0.2])
+def test_a_foot_locked_on_a_box_is_anchored_on_it_not_at_floor_height(g1, rt_model, lift_m):
+    from tests.conftest import standing_motion
+    from tests.retarget.human import as_human
+
+    from bwm.retarget.config import ContactConfig, RetargetConfig
+    from bwm.retarget.ik import Retargeter
+
+    human = as_human(rt_model, standing_motion(g1, num_frames=10))
+    kp = human.keypoints_w + np.array([0.0, 0.0, lift_m])
+    ankle_z = float(kp[-1, ALL_KEYPOINTS.index("left_ankle"), 2])
+
+    def anchor_z(cfg: RetargetConfig) -> float:
+        rt = Retargeter(g1, cfg, human_height_m=1.32, fps=human.fps)
+        for t, frame in enumerate(kp):
+            rt.step(frame, t / human.fps)
+        assert rt.feet.locked[0]  # standing still: the foot is locked
+        return float(rt._anchor[0][0][2])
+
+    flat_z = float(kp[-1, ALL_KEYPOINTS.index("left_ankle"), 2]) - lift_m
+    # On the floor, and a few centimetres off it, a lock snaps the foot flat onto z = 0 ...
+    if lift_m < 0.08:
+        assert anchor_z(RetargetConfig()) == pytest.approx(flat_z, abs=2e-3)
+    else:  # ... but a foot on a box keeps its own height (the old rule sank it into the box)
+        assert anchor_z(RetargetConfig()) == pytest.approx(ankle_z, abs=0.01)
+        snap_all = RetargetConfig(contact=ContactConfig(floor_snap_max_m=10.0))
+        assert anchor_z(snap_all) == pytest.approx(flat_z, abs=2e-3)

@@ -17,7 +17,7 @@ import numpy as np
 
 from bwm.errors import BwmInputError
 from bwm.retarget.readers import HumanMotion
-from bwm.retarget.skeleton import skeleton_from_names
+from bwm.retarget.skeleton import Skeleton, skeleton_from_names
 from bwm.terrain import Box, Terrain
 from bwm.terrain.mesh import read_obj
 
@@ -32,7 +32,16 @@ MOCAP_53_JOINTS: tuple[str, ...] = (
     *("RightUpLeg", "RightLeg", "RightFoot", "RightToeBase", "LeftFootMod", "RightFootMod"),
 )
 """The joints of the climb captures in their array order (holosoma-retargeting's layout)."""
-MOCAP_53 = skeleton_from_names("mocap53", MOCAP_53_JOINTS)
+_NAMED = skeleton_from_names("mocap53", MOCAP_53_JOINTS)
+# The layout's Hips joint sits at the midpoint of its two UpLeg joints, so the pelvis frame
+# (up = from the hips' midpoint to the pelvis keypoint, as on SMPL where the pelvis joint lies
+# above the hips) would be undefined and the IK flips between the waist limits from frame to
+# frame. Its lowest spine joint, a few centimetres above the hips, plays SMPL's pelvis joint.
+MOCAP_53 = Skeleton(
+    name="mocap53",
+    joint_names=MOCAP_53_JOINTS,
+    keypoint_joints={**_NAMED.keypoint_joints, "pelvis": "Spine", "spine": "Spine1"},
+)
 CLIMB_FPS = 120.0
 """Frame rate of the climb captures."""
 CLIMB_HEIGHT_M = 1.78

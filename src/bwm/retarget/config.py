@@ -129,8 +129,14 @@ class ContactConfig:
     """... and its ankle moves slower than this horizontally (scaled human, frame to frame)."""
     release_speed_m_s: float = 0.6
     """A locked foot is released when its ankle moves faster than this (hysteresis)."""
+    floor_snap_max_m: float = 0.08
+    """A lock pins the ankle at its flat-foot height above the floor, unless the ankle is more
+    than this above that height when the lock starts: then the foot stands on something (a
+    capture that starts on a box) and keeps its own height instead of sinking into it."""
 
     def __post_init__(self) -> None:
+        if self.floor_snap_max_m <= 0:
+            raise ValueError("ContactConfig.floor_snap_max_m must be positive")
         if self.height_above_lowest_m <= 0 or self.max_speed_m_s <= 0:
             raise ValueError("ContactConfig thresholds must be positive")
         if self.release_speed_m_s < self.max_speed_m_s:

@@ -253,7 +253,8 @@ class Retargeter:
         for i in range(2):
             if started[i]:
                 anchor = ankles[i].copy()
-                anchor[2] = self._flat_ankle_height_m
+                if anchor[2] < self._flat_ankle_height_m + self.config.contact.floor_snap_max_m:
+                    anchor[2] = self._flat_ankle_height_m
                 heading = flatten(rots[self._foot_rows[i]])
                 toe = anchor + heading @ self._flat_toe_offset[SIDES[i]]
                 self._anchor[i] = (anchor, toe, heading)
