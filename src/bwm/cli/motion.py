@@ -118,7 +118,9 @@ def augment(
     where their name contains one of `speed_match` (every clip if none is given), a copy played
     at each of `speeds` (and its mirror image). Clips with terrain are kept as they are, not
     augmented. The new manifest lists the original clips first (absolute paths), then the new
-    ones, in the order of the originals; one unreadable clip is reported and skipped.
+    ones, in the order of the originals; one unreadable clip is reported and skipped. Every new
+    clip gets the group of its original (its group, or its name when it has none), so a split
+    keeps them on one side.
 
     Args:
         manifest: Corpus manifest to augment (it is not changed).
@@ -154,7 +156,7 @@ def augment(
                 ClipEntry(
                     name=v.name, motion=str(path), num_frames=v.num_frames,
                     duration_s=v.duration_s, label=clip.label,
-                    source=f"{clip.source} ({how.strip()})",
+                    source=f"{clip.source} ({how.strip()})", group=clip.group_key,
                 )
             )  # fmt: skip
     save_corpus(

@@ -1,27 +1,45 @@
 """The four evaluation splits of paper 4.1, built from any corpus manifest.
 
-- standard: flat-ground clips held out from training (a seeded fraction);
-- terrain: terrain clips held out from training (a seeded fraction of each terrain label; a
-  label with a single clip stays in training and is reported as not held out), evaluated with
-  their boxes loaded;
+- standard: flat-ground clips held out from training;
+- terrain: terrain clips held out from training, evaluated with their boxes loaded;
 - ood: implausible references made from the standard clips, cycling through every OOD kind;
 - fall: the standard clips again, started from fallen poses drawn from a bank whose seed
   stream is disjoint from training's (`bwm.cli.eval` builds both banks and asserts, by qpos,
   that they share no pose).
 
+What is held out is decided per group, never per clip, so that clips derived from one another
+(`ClipEntry.group`: retargets of one capture, mirror images, time-scaled copies) land on one
+side. The rule is stable: adding clips to a corpus never moves an existing clip across it.
+
+1. Pinned groups. `pinned_splits.json` (in this package) fixes the side of every group of the
+   21-clip sample corpus at seed 0: five flat clips held out as Standard, everything else in
+   training (the shipped `pretrained` was distilled without those five).
+2. Every other group (or every group at another seed) is held out iff a stable hash of
+   (seed, split, group) maps below the split's fraction (`held_out_by_hash`): the decision
+   depends on nothing else in the corpus, and the fraction is the expected share of groups.
+   A group with a box-terrain clip is a Terrain group (the label of its first such clip),
+   otherwise one with a flat clip a Standard group; one with only mesh-terrain clips stays in
+   training (mesh terrain cannot be played on box slots).
+3. Terrain, per label: a label with two or more groups gets at least one held out and never
+   all (the group with the lowest hash is held out, or the one with the highest kept), so only
+   a label that needed the fix-up depends on its other groups; a label with a single group
+   stays in training and is reported.
+
+A held-out group's flat clips go to Standard and its box-terrain clips to Terrain; its other
+clips are held out from training too (listed in `splits.json` under "held_out_unevaluated").
 `build_splits` writes one corpus manifest per split (so every tool reads them the same way),
-the training manifest of what is left, and `splits.json` saying which split starts fallen and
-which terrain labels could not be held out.
+the training manifest of what is left, and `splits.json` with each split's size in clips and
+seconds, which split starts fallen and which terrain labels could not be held out.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.resources
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from bwm.atomic import atomic_write_text
 from bwm.errors import BwmInputError
@@ -39,13 +57,15 @@ class SplitCfg:
     """How the splits are drawn."""
 
     standard_fraction: float = 0.25
-    """Fraction of the flat clips held out as Standard (at least one)."""
+    """Expected fraction of the flat groups (not pinned) held out as Standard."""
     terrain_fraction: float = 0.25
-    """Fraction of each terrain label's clips held out as Terrain (at least one, never all)."""
+    """Expected fraction of each terrain label's groups held out as Terrain (then at least one
+    and never all, for a label of two or more groups)."""
     ood_per_clip: int = 2
     """OOD variants made from each Standard clip (the kinds are cycled through)."""
     seed: int = 0
-    """Seed of the hold-out draw and the OOD generators."""
+    """Seed of the hold-out hashes and the OOD generators; at `PINNED_SEED` the pinned groups
+    keep their side."""
     ood: OODCfg = field(default_factory=OODCfg)
     """Strength of the OOD perturbations."""
 
@@ -56,25 +76,62 @@ class SplitCfg:
             raise ValueError("ood_per_clip must be >= 1")
 
 
-def _hold_out(clips: list[ClipEntry], fraction: float, gen: np.random.Generator):
-    """A seeded `fraction` of `clips` (at least one; all of them if there is only one)."""
-    count = max(1, round(fraction * len(clips)))
-    picks = sorted(gen.choice(len(clips), size=min(count, len(clips)), replace=False))
-    return [clips[i] for i in picks]
+PINNED_SEED = 0
+"""The seed at which `pinned_splits.json` applies."""
 
 
-def _hold_out_terrain(terrain: list[ClipEntry], cfg: SplitCfg) -> tuple[list[ClipEntry], list[str]]:
-    """Held-out terrain clips per label, and the labels too small to hold out."""
-    gen = np.random.default_rng([cfg.seed, 1])  # a stream apart from the Standard draw's
-    held, kept = [], []
-    for label in sorted({str(c.label) for c in terrain}):
-        clips = [c for c in terrain if c.label == label]
-        if len(clips) < 2:
-            kept.append(label)
+def pinned_sides() -> dict[str, str]:
+    """Group -> "standard" or "train" for the groups of the sample corpus (seed 0)."""
+    raw = json.loads((importlib.resources.files("bwm.eval") / "pinned_splits.json").read_text())
+    return {g: side for side in ("standard", "train") for g in raw[side]}
+
+
+def group_hash(seed: int, split: str, group: str) -> float:
+    """A stable number in [0, 1) of (seed, split, group): the same in every process and version."""
+    key = json.dumps([int(seed), split, group]).encode()
+    return int.from_bytes(hashlib.blake2b(key, digest_size=8).digest(), "big") / 2.0**64
+
+
+def held_out_by_hash(seed: int, split: str, group: str, fraction: float) -> bool:
+    """Rule 2 of the module docstring: the group is held out iff its hash is below `fraction`."""
+    return group_hash(seed, split, group) < fraction
+
+
+def _box_terrain(c: ClipEntry) -> bool:
+    return c.label not in (None, "flat") and c.terrain is not None and c.terrain.endswith(".json")
+
+
+def _held_groups(clips: list[ClipEntry], cfg: SplitCfg) -> tuple[set[str], list[str]]:
+    """The held-out group keys, and the terrain labels with a single group (kept for training)."""
+    groups: dict[str, list[ClipEntry]] = {}
+    for c in clips:
+        groups.setdefault(c.group_key, []).append(c)
+    pinned = pinned_sides() if cfg.seed == PINNED_SEED else {}
+    held, by_label = set(), {}
+    for key, members in groups.items():
+        boxes = [c for c in members if _box_terrain(c)]
+        if key in pinned:
+            if pinned[key] == "standard":
+                held.add(key)
+        elif boxes:
+            label = str(min(boxes, key=lambda c: c.name).label)
+            by_label.setdefault(label, []).append(key)
+        elif any(c.label in (None, "flat") for c in members):
+            if held_out_by_hash(cfg.seed, "standard", key, cfg.standard_fraction):
+                held.add(key)
+    single = []
+    for label, keys in sorted(by_label.items()):
+        if len(keys) < 2:
+            single.append(label)
             continue
-        count = min(len(clips) - 1, max(1, round(cfg.terrain_fraction * len(clips))))
-        held += _hold_out(clips, count / len(clips), gen)
-    return held, kept
+        h = {k: group_hash(cfg.seed, "terrain", k) for k in keys}
+        out = {k for k in keys if h[k] < cfg.terrain_fraction}
+        if not out:
+            out = {min(keys, key=h.__getitem__)}
+        elif len(out) == len(keys):
+            out.discard(max(keys, key=h.__getitem__))
+        held |= out
+    return held, single
 
 
 def _ood_clips(standard: list[ClipEntry], out: Path, cfg: SplitCfg, rm: RobotModel):
@@ -94,6 +151,7 @@ def _ood_clips(standard: list[ClipEntry], out: Path, cfg: SplitCfg, rm: RobotMod
                     duration_s=bad.duration_s,
                     label="flat",
                     source=f"ood:{kind} of {clip.name}",
+                    group=clip.group_key,
                 )
             )
             n += 1
@@ -131,18 +189,12 @@ def build_splits(
     cfg = cfg or SplitCfg()
     rm = RobotModel.build(get_robot(corpus.robot))
     clips, skipped = _readable(list(corpus.absolute().clips), rm, on_skip)
+    held_groups, not_held = _held_groups(clips, cfg)
+    held_clips = [c for c in clips if c.group_key in held_groups]
     # Annotation gives every clip a terrain file, empty for flat ground: the label decides.
-    flat = [c for c in clips if c.label in (None, "flat")]
-    gen = np.random.default_rng(cfg.seed)
-    standard = _hold_out(flat, cfg.standard_fraction, gen) if flat else []
-    # Terrain is evaluated on box slots: a clip whose terrain is a mesh stays in training.
-    all_terrain = [
-        c
-        for c in clips
-        if c.label not in (None, "flat") and c.terrain is not None and c.terrain.endswith(".json")
-    ]
-    terrain, not_held = _hold_out_terrain(all_terrain, cfg)
-    held = {c.name for c in standard} | {c.name for c in terrain}
+    standard = [c for c in held_clips if c.label in (None, "flat")]
+    terrain = [c for c in held_clips if _box_terrain(c)]
+    held = {c.name for c in held_clips}
     (out / "ood").mkdir(parents=True, exist_ok=True)
     splits = {
         "standard": Corpus(root=out / "standard", robot=corpus.robot, clips=tuple(standard)),
@@ -170,6 +222,13 @@ def build_splits(
         },
         "train": "train/manifest.json",
         "seed": cfg.seed,
+        "pinned": cfg.seed == PINNED_SEED,
+        "sizes": {
+            name: {"clips": len(c.clips), "groups": len({e.group_key for e in c.clips}),
+                   "seconds": round(c.duration_s, 2)}
+            for name, c in {**splits, "train": train}.items()
+        },  # fmt: skip
+        "held_out_unevaluated": sorted(held - {c.name for c in standard + terrain}),
         "terrain_not_held_out": not_held,
         "skipped": skipped,
     }

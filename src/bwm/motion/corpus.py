@@ -2,7 +2,9 @@
 
 A manifest is a JSON file `{"version": 1, "robot": "g1", "clips": [...]}`; each clip has a
 `name`, a `motion` path, `num_frames`, `duration_s`, an optional `terrain` path (a bwm terrain
-JSON or a mesh), an optional terrain `label`, and a free `source`. Paths are stored relative to
+JSON or a mesh), an optional terrain `label`, a free `source` and an optional `group` (clips made
+from one capture: retargets, mirror images, time-scaled copies; a split keeps a group on one
+side; manifests written before the field load with none). Paths are stored relative to
 the manifest's folder so a corpus can be moved as a whole.
 """
 
@@ -39,10 +41,18 @@ class ClipEntry:
     """Terrain category, one of TERRAIN_LABELS, or None if not yet annotated."""
     source: str = ""
     """Provenance (package, dataset, generator)."""
+    group: str = ""
+    """Clips derived from one another share a non-empty group and land on the same side of
+    every split; empty: the clip is its own group (see `group_key`)."""
 
     def __post_init__(self) -> None:
         if self.label is not None and self.label not in TERRAIN_LABELS:
             raise ValueError(f"clip {self.name!r}: label {self.label!r} not in {TERRAIN_LABELS}")
+
+    @property
+    def group_key(self) -> str:
+        """The clip's group, or its own name when it has none."""
+        return self.group or self.name
 
 
 @dataclass(frozen=True, kw_only=True)
