@@ -11,6 +11,7 @@ from typing import Literal
 
 from bwm.cli import eval_setup as es
 from bwm.errors import BwmInputError
+from bwm.eval import leak
 from bwm.eval.config import EvalCfg
 from bwm.eval.policy import HOLD
 from bwm.eval.report import perturb_table, summarize, sweep_plot, table3, write_rows
@@ -140,6 +141,10 @@ def run_eval(
     # Each policy in the scene it trained in (control period, window), under the profile.
     envs = {spec: es.policy_env_factory(spec, physics, cfg.seed) for spec in policies}
     trained, warnings = _trained_in({spec: sc for spec, (_, sc) in envs.items()})
+    overlap = {spec: leak.policy_overlap(spec, corpora) for spec in policies}
+    for line in leak.overlap_notes(overlap):
+        if line.startswith("WARNING"):
+            print(line, file=sys.stderr)
     for w in warnings:
         print(f"WARNING: {w}", file=sys.stderr)
     results: dict[str, dict[str, list[dict]]] = {}
@@ -160,7 +165,15 @@ def run_eval(
         if perturb:
             standard = corpora["standard"]
             pushed[name] = evaluate(make_env, make_policy, standard, "standard", cfg, perturb=True)
-    print(table3(results, _notes(cfg, scene, split_meta, warnings, empty), paper_rows=True))
+    # Clips the policy trained on (its checkpoint's record), flagged per row and in the notes.
+    overlaps = {names[s]: overlap[s] for s in policies}
+    for name, overlap_of in overlaps.items():
+        marked = [*results[name].items(), ("standard", pushed.get(name, []))]
+        for split, rows in marked:
+            for row in rows:
+                row["in_training"] = bool(overlap_of and row["clip"] in overlap_of.get(split, {}))
+    notes = _notes(cfg, scene, split_meta, warnings, empty) + leak.overlap_notes(overlaps)
+    print(table3(results, notes, paper_rows=True))
     if perturb:
         print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
         print(perturb_table(pushed))
@@ -173,6 +186,7 @@ def run_eval(
             for s in policies
         },
         "warnings": warnings,
+        "in_training": overlaps,
         "splits": split_meta,
     }
     rows = dict(results)

@@ -270,3 +270,36 @@ def load_split(out: Path, name: str) -> tuple[Corpus, bool]:
             path, f"not a split file ({type(exc).__name__}: {exc})", "rerun `bwm eval build-splits`"
         ) from None
     return load_corpus(manifest), fallen
+
+
+def sample_training_split(root: Path | None = None) -> Corpus:
+    """The training split (seed 0) of the sample corpus: what `bwm train` uses by default.
+
+    Built once into `<cache>/samples/splits` (in a temporary folder, then renamed into place,
+    so a half-written split is never read) and read from there afterwards.
+    """
+    import os
+    import shutil
+    import tempfile
+
+    from bwm.motion.samples import cache_dir, fetch_samples
+
+    out = (root or cache_dir()) / "samples" / "splits"
+    try:
+        if read_meta(out).get("pinned"):
+            train = load_corpus(out / "train" / "manifest.json")
+            if all(train.path(c.motion).is_file() for c in train.clips):
+                return train
+    except BwmInputError:
+        pass
+    samples = fetch_samples(root)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".splits-", dir=out.parent))
+    try:
+        build_splits(samples, tmp, SplitCfg(seed=PINNED_SEED))
+        if out.exists():
+            shutil.rmtree(out)  # a stale split from an older rule
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return load_corpus(out / "train" / "manifest.json")

@@ -11,7 +11,7 @@ from bwm.checkpoint import load_checkpoint
 from bwm.train.distill import DistillRunner, Teacher, score_teachers
 from bwm.train.distill_config import DistillCfg
 from bwm.train.factory import build_policy
-from bwm.train.run import learn_to_end
+from bwm.train.run import learn_to_end, record_of
 
 
 def load_teachers(names: tuple[str, ...], num_envs: int) -> list[Teacher]:
@@ -29,13 +29,13 @@ def _env(dcfg: DistillCfg):
     if dcfg.corpus is not None:
         corpus = load_corpus(dcfg.corpus)
     else:
-        from bwm.motion.samples import fetch_samples
+        from bwm.eval.splits import sample_training_split
 
-        corpus = fetch_samples()
+        corpus = sample_training_split()  # never a clip the default splits hold out
     env = TrackingEnv(
         EnvCfg(), corpus, dcfg.num_envs, sim=dcfg.sim, device=dcfg.device, seed=dcfg.seed
     )
-    return env, corpus.digest()
+    return env, corpus
 
 
 def choose_teachers(
@@ -60,9 +60,9 @@ def build_distill_runner(
 ) -> DistillRunner:
     """Everything but the loop; `env` and `teachers` may be given (tests, benchmarks)."""
     torch.manual_seed(dcfg.seed)
-    digest = ""
+    corpus = None
     if env is None:
-        env, digest = _env(dcfg)
+        env, corpus = _env(dcfg)
     if teachers is None:
         teachers = load_teachers(dcfg.teachers, dcfg.num_envs)
     choice, scores = choose_teachers(dcfg, env, teachers)
@@ -78,7 +78,8 @@ def build_distill_runner(
         teachers,
         choice,
         scores,
-        corpus_hash=digest,
+        corpus_hash=corpus.digest() if corpus is not None else "",
+        training_clips=record_of(corpus) if corpus is not None else None,
         writer=SummaryWriter(str(dcfg.out_dir / "tb")),
         obs=obs,
     )
@@ -131,6 +132,7 @@ SHIPPED_KEYS = (
     "teacher_choice",
     "teacher_scores",
     "corpus_hash",
+    "training_clips",
     "code_version",
 )
 """What a shipped student keeps of its run's checkpoint: enough for every loader and for

@@ -16,9 +16,21 @@ from bwm.train.runner import Runner
 def _corpus(cfg: TrainCfg) -> Corpus:
     if cfg.corpus is not None:
         return load_corpus(cfg.corpus)
-    from bwm.motion.samples import fetch_samples
+    from bwm.eval.splits import sample_training_split
 
-    return fetch_samples()
+    return sample_training_split()  # never a clip the default splits hold out
+
+
+def record_of(corpus) -> dict | None:
+    """The training record (`bwm.motion.fingerprint`) of a `Corpus` or a list of Motions."""
+    from bwm.motion import fingerprint as fp
+    from bwm.motion.motion import Motion
+
+    if isinstance(corpus, Corpus):
+        return fp.training_record(corpus)
+    if isinstance(corpus, list | tuple) and corpus and all(isinstance(m, Motion) for m in corpus):
+        return fp.record_from_prints(fp.clip_print(m, m.name, m.name) for m in corpus)
+    return None
 
 
 def _progress(cfg: TrainCfg):
@@ -129,6 +141,7 @@ def build_runner(cfg: TrainCfg, env=None, corpus=None) -> Runner:
         env,
         policy,
         corpus_hash=corpus.digest() if hasattr(corpus, "digest") else "",
+        training_clips=record_of(corpus),
         writer=writer,
         obs=obs,
         make_env=phases,

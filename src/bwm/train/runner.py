@@ -54,19 +54,21 @@ class Runner:
         policy,
         *,
         corpus_hash: str = "",
+        training_clips: dict | None = None,
         writer=None,
         obs: dict | None = None,
         make_env=None,
     ) -> None:
         """The runner of one run.
 
-        `make_env(phase, ceiling_rad)` builds the environment of a schedule phase (needed only
+        `training_clips` is the record of the clips trained on (`bwm.motion.fingerprint`),
+        stored in every checkpoint for `bwm eval`'s check. `make_env(phase, ceiling_rad)` builds the environment of a schedule phase (needed only
         when `cfg.schedule` is on); `obs` is `env`'s first observation if already reset.
         """
         self.cfg, self.env, self.policy, self.writer = cfg, env, policy, writer
         self.make_env, self.phase = make_env, 1
         self.curriculum = FallenCurriculum(cfg.curriculum, cfg.env.fallen.max_inclination_rad)
-        self.corpus_hash = corpus_hash
+        self.corpus_hash, self.training_clips = corpus_hash, training_clips
         self.device = torch.device(cfg.device)
         # fused: one kernel over all parameters; on the CPU 5x faster than the per-tensor loop.
         self.optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.ppo.learning_rate, fused=True)
@@ -286,6 +288,7 @@ class Runner:
             "train_cfg": self.cfg,
             "train_cfg_dict": dataclasses.asdict(self.cfg),
             "corpus_hash": self.corpus_hash,
+            "training_clips": self.training_clips,
             "code_version": code_version(),
         }
 
