@@ -101,7 +101,7 @@ def _box_terrain(c: ClipEntry) -> bool:
     return c.label not in (None, "flat") and c.terrain is not None and c.terrain.endswith(".json")
 
 
-def _held_groups(clips: list[ClipEntry], cfg: SplitCfg) -> tuple[set[str], list[str]]:
+def held_out_groups(clips: list[ClipEntry], cfg: SplitCfg) -> tuple[set[str], list[str]]:
     """The held-out group keys, and the terrain labels with a single group (kept for training)."""
     groups: dict[str, list[ClipEntry]] = {}
     for c in clips:
@@ -189,7 +189,7 @@ def build_splits(
     cfg = cfg or SplitCfg()
     rm = RobotModel.build(get_robot(corpus.robot))
     clips, skipped = _readable(list(corpus.absolute().clips), rm, on_skip)
-    held_groups, not_held = _held_groups(clips, cfg)
+    held_groups, not_held = held_out_groups(clips, cfg)
     held_clips = [c for c in clips if c.group_key in held_groups]
     # Annotation gives every clip a terrain file, empty for flat ground: the label decides.
     standard = [c for c in held_clips if c.label in (None, "flat")]
