@@ -54,6 +54,9 @@ def test_table3_has_hold_the_paper_rows_and_the_criterion(split_dir, tmp_path, c
     assert sorted(r["push_seed"] for r in rows if r["split"] == "standard_perturbed") == [0, 1]
     clips = json.loads((tmp_path / "eval_clips.json").read_text())
     assert {"failed_term", "failed_at_s", "mpkpe_w_mm"} <= set(clips[0])
+    # hold has no training record: nothing flagged, and the notes say so.
+    assert "No training record (nothing can be flagged): hold" in out
+    assert all(r["in_training"] is False for r in rows)
 
 
 def test_an_unknown_policy_is_one_clear_error(split_dir, tmp_path):

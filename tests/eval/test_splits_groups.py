@@ -56,7 +56,7 @@ def test_every_group_lands_on_one_side_for_many_seeds():
         _entry("walk"), _entry("walk__mirror", "walk"), _entry("walk__x1.5", "walk"),
         _entry("retarget_a", "omomo:cap"), _entry("retarget_b", "omomo:cap"),
         *(_entry(f"solo{i}") for i in range(6)),
-        _entry("step_a", "s", "stairs", "a.terrain.json"), _entry("step_b", "s", "stairs", "b.json"),
+        _entry("step_a", "s", "stairs", "a.json"), _entry("step_b", "s", "stairs", "b.json"),
         *(_entry(f"stairs{i}", "", "stairs", f"t{i}.json") for i in range(3)),
     ]  # fmt: skip
     seen_held = set()

@@ -46,10 +46,8 @@ def test_training_without_a_corpus_uses_the_cached_training_split(
     tmp_path, g1, g1_model, monkeypatch
 ):
     corpus = _small_corpus(tmp_path / "samples_src", g1, g1_model)
-    calls = []
 
     def fake_fetch(root=None):
-        calls.append(root)
         return corpus
 
     monkeypatch.setattr("bwm.motion.samples.fetch_samples", fake_fetch)
@@ -60,6 +58,23 @@ def test_training_without_a_corpus_uses_the_cached_training_split(
     assert held  # the draw holds something out of this corpus
     expected = [c.name for c in corpus.clips if c.group_key not in held]
     assert [c.name for c in train.clips] == expected
-    assert [c.name for c in _corpus(cfg).clips] == expected and len(calls) == 1  # built once
-    splits = tmp_path / "cache" / "samples"
-    assert sorted(p.name for p in splits.iterdir()) == ["splits"]  # no temporary folder left
+    meta = tmp_path / "cache" / "samples" / "splits" / "splits.json"
+    built = meta.stat().st_mtime_ns
+    assert [c.name for c in _corpus(cfg).clips] == expected
+    assert meta.stat().st_mtime_ns == built  # built once, then read
+    samples = tmp_path / "cache" / "samples"
+    assert sorted(p.name for p in samples.iterdir()) == ["splits"]  # no temporary folder left
+    # Other samples (the corpus grew): the split is rebuilt from them.
+    corpus = dataclasses.replace(corpus, clips=corpus.clips[:-1])
+    assert [c.name for c in _corpus(cfg).clips] == [n for n in expected if n != "c11"]
+
+
+def test_a_shipped_student_keeps_the_record(tmp_path, g1, g1_model):
+    from bwm.train.distill_run import ship_checkpoint
+
+    corpus = _small_corpus(tmp_path / "corpus", g1, g1_model, 2)
+    cfg = TrainCfg(num_envs=4, iterations=1, out_dir=tmp_path / "run", model=SMALL)
+    runner = build_runner(cfg, env=ToyEnv(cfg.num_envs, seed=0), corpus=corpus)
+    path = runner.save(tmp_path / "run" / "model.pt")
+    shipped = ship_checkpoint(path, tmp_path / "shipped.pt", half=True)
+    assert checkpoint_record(shipped) == training_record(corpus)

@@ -39,9 +39,10 @@ def build_splits_cmd(
     Args:
         corpus: Corpus manifest.
         out: Folder for the split manifests and the OOD clips.
-        seed: Seed of the hold-outs, the OOD generators and the Fall bank.
-        standard_fraction: Fraction of flat clips held out as Standard.
-        terrain_fraction: Fraction of each terrain label's clips held out as Terrain.
+        seed: Seed of the hold-outs (at 0 the sample corpus's groups keep their pinned side),
+            the OOD generators and the Fall bank.
+        standard_fraction: Expected fraction of flat groups held out as Standard.
+        terrain_fraction: Expected fraction of each terrain label's groups held out as Terrain.
         physics: Physics profile the Fall bank is settled in (that of `bwm eval`).
         train_seed: Seed of the training run whose fallen bank the Fall bank must not share.
     """
@@ -58,8 +59,12 @@ def build_splits_cmd(
     meta = read_meta(out)
     meta["fall_bank"] = es.fall_banks(es.physics(physics), seed, train_seed)
     write_meta(out, meta)
-    for name, split in splits.items():
-        print(f"{name:9} {len(split.clips):4d} clips  {split.duration_s:7.1f} s")
+    for name, size in meta["sizes"].items():  # the four splits, then training
+        print(
+            f"{name:9} {size['clips']:4d} clips {size['groups']:4d} groups {size['seconds']:7.1f} s"
+        )
+    if not splits["standard"].clips:
+        print("no group drawn for Standard at this seed and fraction: try another --seed")
     if meta["terrain_not_held_out"]:
         print(f"terrain labels with one clip, kept for training: {meta['terrain_not_held_out']}")
     print(f"Fall bank: stream {es.EVAL_BANK_STREAM}, shares no pose with training's (by qpos)")

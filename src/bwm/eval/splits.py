@@ -116,9 +116,10 @@ def held_out_groups(clips: list[ClipEntry], cfg: SplitCfg) -> tuple[set[str], li
         elif boxes:
             label = str(min(boxes, key=lambda c: c.name).label)
             by_label.setdefault(label, []).append(key)
-        elif any(c.label in (None, "flat") for c in members):
-            if held_out_by_hash(cfg.seed, "standard", key, cfg.standard_fraction):
-                held.add(key)
+        elif any(c.label in (None, "flat") for c in members) and held_out_by_hash(
+            cfg.seed, "standard", key, cfg.standard_fraction
+        ):
+            held.add(key)
     single = []
     for label, keys in sorted(by_label.items()):
         if len(keys) < 2:
@@ -224,10 +225,13 @@ def build_splits(
         "seed": cfg.seed,
         "pinned": cfg.seed == PINNED_SEED,
         "sizes": {
-            name: {"clips": len(c.clips), "groups": len({e.group_key for e in c.clips}),
-                   "seconds": round(c.duration_s, 2)}
+            name: {
+                "clips": len(c.clips),
+                "groups": len({e.group_key for e in c.clips}),
+                "seconds": round(c.duration_s, 2),
+            }
             for name, c in {**splits, "train": train}.items()
-        },  # fmt: skip
+        },
         "held_out_unevaluated": sorted(held - {c.name for c in standard + terrain}),
         "terrain_not_held_out": not_held,
         "skipped": skipped,
@@ -285,20 +289,22 @@ def sample_training_split(root: Path | None = None) -> Corpus:
     from bwm.motion.samples import cache_dir, fetch_samples
 
     out = (root or cache_dir()) / "samples" / "splits"
-    try:
-        if read_meta(out).get("pinned"):
+    samples = fetch_samples(root)
+    try:  # reused only when built by this rule from these very samples
+        meta = read_meta(out)
+        if meta.get("pinned") and meta.get("corpus_digest") == samples.digest():
             train = load_corpus(out / "train" / "manifest.json")
             if all(train.path(c.motion).is_file() for c in train.clips):
                 return train
     except BwmInputError:
         pass
-    samples = fetch_samples(root)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".splits-", dir=out.parent))
     try:
         build_splits(samples, tmp, SplitCfg(seed=PINNED_SEED))
+        write_meta(tmp, {**read_meta(tmp), "corpus_digest": samples.digest()})
         if out.exists():
-            shutil.rmtree(out)  # a stale split from an older rule
+            shutil.rmtree(out)  # built from other samples or by an older rule
         os.replace(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

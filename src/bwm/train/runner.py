@@ -62,8 +62,9 @@ class Runner:
         """The runner of one run.
 
         `training_clips` is the record of the clips trained on (`bwm.motion.fingerprint`),
-        stored in every checkpoint for `bwm eval`'s check. `make_env(phase, ceiling_rad)` builds the environment of a schedule phase (needed only
-        when `cfg.schedule` is on); `obs` is `env`'s first observation if already reset.
+        stored in every checkpoint for `bwm eval`'s check. `make_env(phase, ceiling_rad)`
+        builds the environment of a schedule phase (needed only when `cfg.schedule` is on);
+        `obs` is `env`'s first observation if already reset.
         """
         self.cfg, self.env, self.policy, self.writer = cfg, env, policy, writer
         self.make_env, self.phase = make_env, 1
