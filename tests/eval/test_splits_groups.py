@@ -127,3 +127,19 @@ def test_a_manifest_without_groups_loads(tmp_path):
     path.write_text(json.dumps({"version": 1, "robot": "g1", "clips": [entry]}))
     clip = load_corpus(path).clips[0]
     assert clip.group == "" and clip.group_key == "a"
+
+
+def test_an_old_sample_manifest_gets_its_groups(samples, tmp_path):
+    from bwm.motion.corpus import save_corpus
+    from bwm.motion.samples import SAMPLE_GROUPS, fetch_samples, samples_manifest
+
+    manifest = samples_manifest(tmp_path)
+    old = dataclasses.replace(samples.absolute(), root=manifest.parent)
+    old = dataclasses.replace(old, clips=tuple(dataclasses.replace(c, group="") for c in old.clips))
+    save_corpus(old, manifest)
+    text = manifest.read_text()
+    grouped = fetch_samples(tmp_path)
+    assert {c.name: c.group for c in grouped.clips if c.group} == SAMPLE_GROUPS
+    assert manifest.read_text() == text  # the file is kept unless asked
+    fetch_samples(tmp_path, write_groups=True)
+    assert {c.name: c.group for c in load_corpus(manifest).clips if c.group} == SAMPLE_GROUPS

@@ -14,7 +14,7 @@ def samples(root: Path | None = None) -> int:
     Args:
         root: Cache folder (default: $BWM_CACHE or ~/.cache/bwm).
     """
-    corpus = fetch_samples(root)
+    corpus = fetch_samples(root, write_groups=True)
     print(corpus_table(corpus))
     print(f"manifest: {corpus.root / 'manifest.json'}")
     return 0
