@@ -160,7 +160,8 @@ class TrainCfg:
     num_envs: int = 64
     """Parallel environments per process."""
     corpus: Path | None = None
-    """Corpus manifest to train on (default: the sample corpus)."""
+    """Corpus manifest to train on (default: the training split, seed 0, of the sample corpus:
+    never a clip `bwm eval build-splits` holds out)."""
     iterations: int = 100
     """PPO iterations to run (in total, counting those before a resume)."""
     seed: int = 0

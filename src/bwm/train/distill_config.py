@@ -37,7 +37,8 @@ class DistillCfg:
     num_envs: int = 64
     """Parallel environments (the student and the teachers act for all of them at once)."""
     corpus: Path | None = None
-    """Corpus manifest to distil on (default: the sample corpus)."""
+    """Corpus manifest to distil on (default: the training split, seed 0, of the sample corpus:
+    never a clip `bwm eval build-splits` holds out)."""
     iterations: int = 200
     """DAgger iterations (in total, counting those before a resume)."""
     steps_per_env: int = 24
