@@ -9,7 +9,9 @@
 
 What is held out is decided per group, never per clip, so that clips derived from one another
 (`ClipEntry.group`: retargets of one capture, mirror images, time-scaled copies) land on one
-side. The rule is stable: adding clips to a corpus never moves an existing clip across it.
+side. The rule is stable: adding clips to a corpus never moves an existing clip across it,
+except through rule 3's fix-up of a terrain label that had none or all of its groups held out
+(or by giving a flat group its first box-terrain clip, which makes it a Terrain group).
 
 1. Pinned groups. `pinned_splits.json` (in this package) fixes the side of every group of the
    21-clip sample corpus at seed 0: five flat clips held out as Standard, everything else in
@@ -17,7 +19,7 @@ side. The rule is stable: adding clips to a corpus never moves an existing clip 
 2. Every other group (or every group at another seed) is held out iff a stable hash of
    (seed, split, group) maps below the split's fraction (`held_out_by_hash`): the decision
    depends on nothing else in the corpus, and the fraction is the expected share of groups.
-   A group with a box-terrain clip is a Terrain group (the label of its first such clip),
+   A group with a box-terrain clip is a Terrain group (the label of the first such clip by name),
    otherwise one with a flat clip a Standard group; one with only mesh-terrain clips stays in
    training (mesh terrain cannot be played on box slots).
 3. Terrain, per label: a label with two or more groups gets at least one held out and never
