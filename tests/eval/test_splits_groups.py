@@ -80,6 +80,20 @@ def test_adding_clips_moves_no_existing_clip():
         assert len({after[n] for n in ("m", "n", "o")}) == 1
 
 
+def test_adding_terrain_clips_moves_none_unless_the_label_needed_the_fix_up():
+    base = [_entry(f"s{i}", "", "stairs", f"s{i}.json") for i in range(8)]
+    more = base + [_entry(f"t{i}", "", "stairs", f"t{i}.json") for i in range(8)]
+    checked = 0
+    for seed in range(0, 40):
+        by_hash = [group_hash(seed, "terrain", c.name) < 0.25 for c in base]
+        if not any(by_hash) or all(by_hash):
+            continue  # the fix-up decided this label: it may change as groups are added
+        checked += 1
+        before, after = _sides(base, seed), _sides(more, seed)
+        assert {n: after[n] for n in before} == before, seed
+    assert checked > 20
+
+
 def test_the_sample_corpus_holds_out_exactly_the_five_pinned_clips(samples):
     side = _sides(list(samples.clips), 0)
     assert {n for n, held in side.items() if held} == PINNED_STANDARD
