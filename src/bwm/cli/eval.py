@@ -11,6 +11,7 @@ from typing import Literal
 
 from bwm.cli import eval_setup as es
 from bwm.errors import BwmInputError
+from bwm.eval import leak
 from bwm.eval.config import EvalCfg
 from bwm.eval.policy import HOLD
 from bwm.eval.report import perturb_table, summarize, sweep_plot, table3, write_rows
@@ -38,9 +39,10 @@ def build_splits_cmd(
     Args:
         corpus: Corpus manifest.
         out: Folder for the split manifests and the OOD clips.
-        seed: Seed of the hold-outs, the OOD generators and the Fall bank.
-        standard_fraction: Fraction of flat clips held out as Standard.
-        terrain_fraction: Fraction of each terrain label's clips held out as Terrain.
+        seed: Seed of the hold-outs (at 0 the sample corpus's groups keep their pinned side),
+            the OOD generators and the Fall bank.
+        standard_fraction: Expected fraction of flat groups held out as Standard.
+        terrain_fraction: Expected fraction of each terrain label's groups held out as Terrain.
         physics: Physics profile the Fall bank is settled in (that of `bwm eval`).
         train_seed: Seed of the training run whose fallen bank the Fall bank must not share.
     """
@@ -57,8 +59,12 @@ def build_splits_cmd(
     meta = read_meta(out)
     meta["fall_bank"] = es.fall_banks(es.physics(physics), seed, train_seed)
     write_meta(out, meta)
-    for name, split in splits.items():
-        print(f"{name:9} {len(split.clips):4d} clips  {split.duration_s:7.1f} s")
+    for name, size in meta["sizes"].items():  # the four splits, then training
+        print(
+            f"{name:9} {size['clips']:4d} clips {size['groups']:4d} groups {size['seconds']:7.1f} s"
+        )
+    if not splits["standard"].clips:
+        print("no group drawn for Standard at this seed and fraction: try another --seed")
     if meta["terrain_not_held_out"]:
         print(f"terrain labels with one clip, kept for training: {meta['terrain_not_held_out']}")
     print(f"Fall bank: stream {es.EVAL_BANK_STREAM}, shares no pose with training's (by qpos)")
@@ -140,6 +146,10 @@ def run_eval(
     # Each policy in the scene it trained in (control period, window), under the profile.
     envs = {spec: es.policy_env_factory(spec, physics, cfg.seed) for spec in policies}
     trained, warnings = _trained_in({spec: sc for spec, (_, sc) in envs.items()})
+    overlap = {spec: leak.policy_overlap(spec, corpora) for spec in policies}
+    for line in leak.overlap_notes(overlap):
+        if line.startswith("WARNING"):
+            print(line, file=sys.stderr)
     for w in warnings:
         print(f"WARNING: {w}", file=sys.stderr)
     results: dict[str, dict[str, list[dict]]] = {}
@@ -160,7 +170,15 @@ def run_eval(
         if perturb:
             standard = corpora["standard"]
             pushed[name] = evaluate(make_env, make_policy, standard, "standard", cfg, perturb=True)
-    print(table3(results, _notes(cfg, scene, split_meta, warnings, empty), paper_rows=True))
+    # Clips the policy trained on (its checkpoint's record), flagged per row and in the notes.
+    overlaps = {names[s]: overlap[s] for s in policies}
+    for name, overlap_of in overlaps.items():
+        marked = [*results[name].items(), ("standard", pushed.get(name, []))]
+        for split, rows in marked:
+            for row in rows:
+                row["in_training"] = bool(overlap_of and row["clip"] in overlap_of.get(split, {}))
+    notes = _notes(cfg, scene, split_meta, warnings, empty) + leak.overlap_notes(overlaps)
+    print(table3(results, notes, paper_rows=True))
     if perturb:
         print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
         print(perturb_table(pushed))
@@ -173,6 +191,7 @@ def run_eval(
             for s in policies
         },
         "warnings": warnings,
+        "in_training": overlaps,
         "splits": split_meta,
     }
     rows = dict(results)
