@@ -157,3 +157,19 @@ def test_an_old_sample_manifest_gets_its_groups(samples, tmp_path):
     assert manifest.read_text() == text  # the file is kept unless asked
     fetch_samples(tmp_path, write_groups=True)
     assert {c.name: c.group for c in load_corpus(manifest).clips if c.group} == SAMPLE_GROUPS
+
+
+def test_the_real_human_captures_have_pinned_sides_at_seed_0():
+    clips = [
+        _entry("sub10_largebox_049", "omomo:sub10_largebox_049"),
+        _entry("sub3_largebox_003", "omomo:sub3_largebox_003"),
+        _entry("mocap_climb_seq_0", "climb:mocap_climb_seq_0", "platform", "c0.terrain.json"),
+        _entry("mocap_climb_seq_1", "climb:mocap_climb_seq_1", "platform", "c1.terrain.json"),
+    ]
+    assert pinned_sides()["climb:mocap_climb_seq_1"] == "terrain"
+    assert _sides(clips, 0) == {
+        "sub10_largebox_049": True,  # Standard
+        "sub3_largebox_003": False,  # holosoma's retarget of this take is a training sample
+        "mocap_climb_seq_0": False,
+        "mocap_climb_seq_1": True,  # Terrain: a real capture on real boxes
+    }

@@ -72,6 +72,28 @@ def _procedural(out: Path, per_kind: int) -> list[ClipEntry]:
     return clips
 
 
+def _humans(out: Path, root: Path | None) -> list[ClipEntry]:
+    """The real human captures retargeted to the G1: two OMOMO sequences and two box climbs.
+
+    Each OMOMO take is scaled by its subject's listed height; the climbs keep the boxes the
+    person climbed as their terrain. Every retarget of a take shares its split group (the
+    sample corpus holds holosoma's own retarget of `sub3_largebox_003`).
+    """
+    from bwm.motion.corpus import load_corpus
+    from bwm.retarget.batch import retarget_files
+    from bwm.retarget.config import default_config
+    from bwm.retarget.samples import fetch_humans
+
+    found = fetch_humans(root)
+    folder = out / "humans"
+    for name, path in found.omomo.items():
+        height = found.omomo_height_m(name)
+        retarget_files([path], folder, default_config(), height_m=height, progress=False)
+    retarget_files(list(found.climbs.values()), folder, default_config(), progress=False)
+    corpus = load_corpus(folder / "manifest.json").absolute()
+    return [replace(c, label=c.label or "flat") for c in corpus.clips]
+
+
 def _train(corpus_path: Path, out: Path, iterations: int, num_envs: int) -> dict[str, Path]:
     from bwm.model.config import bwm_cpu_small
     from bwm.train.config import TrainCfg
@@ -117,10 +139,10 @@ def demo(
         procedural_per_kind: Procedural step, seat and stair clips each.
     """
     from bwm.cli.annotate import annotate_samples
-    from bwm.cli.eval import run_eval, sweep_cmd
+    from bwm.cli.eval import print_split_sizes, run_eval, sweep_cmd
     from bwm.eval.config import EvalCfg
     from bwm.eval.peers.files import fetch_peers
-    from bwm.eval.splits import SPLITS, SplitCfg, build_splits
+    from bwm.eval.splits import SPLITS, SplitCfg, build_splits, read_meta
 
     out = out.resolve()
     print("== 1. motion: the real G1 sample clips")
@@ -129,13 +151,18 @@ def demo(
     print(f"\n== 2. terrain: annotating every clip (pictures in {out / 'terrain'})")
     text, annotated = annotate_samples(samples, out / "terrain")
     print(text)
-    corpus = _crop(annotated.absolute(), out, max_clip_s)
+    print("\n== 2b. real human captures retargeted to the G1 (OMOMO, box climbs)")
+    humans = _humans(out, root)
+    print(corpus_table(replace(annotated, clips=tuple(humans))))
+    corpus = replace(annotated.absolute(), clips=annotated.absolute().clips + tuple(humans))
+    corpus = _crop(corpus, out, max_clip_s)
     corpus = replace(corpus, clips=corpus.clips + tuple(_procedural(out, procedural_per_kind)))
     manifest = out / "corpus" / "manifest.json"
     save_corpus(replace(corpus, root=manifest.parent), manifest)
     print(f"demo corpus: {len(corpus.clips)} clips, {corpus.duration_s:.0f} s -> {manifest}")
     split_dir = out / "splits"
     build_splits(replace(corpus, root=manifest.parent), split_dir, SplitCfg(seed=0))
+    print_split_sizes(read_meta(split_dir))
     print(f"\n== 3. train: {iterations} iterations each on the training split, CPU")
     ckpts = _train(split_dir / "train" / "manifest.json", out, iterations, num_envs)
     trained = ", ".join(map(str, ckpts.values()))

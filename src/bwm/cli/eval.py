@@ -14,7 +14,14 @@ from bwm.errors import BwmInputError
 from bwm.eval import leak
 from bwm.eval.config import EvalCfg
 from bwm.eval.policy import HOLD
-from bwm.eval.report import perturb_table, summarize, sweep_plot, table3, write_rows
+from bwm.eval.report import (
+    PAPER_SPLIT_CLIPS,
+    perturb_table,
+    summarize,
+    sweep_plot,
+    table3,
+    write_rows,
+)
 from bwm.eval.rollout import evaluate
 from bwm.eval.splits import SPLITS, SplitCfg, build_splits, load_split, read_meta, write_meta
 from bwm.filter import R_SAFE
@@ -59,10 +66,7 @@ def build_splits_cmd(
     meta = read_meta(out)
     meta["fall_bank"] = es.fall_banks(es.physics(physics), seed, train_seed)
     write_meta(out, meta)
-    for name, size in meta["sizes"].items():  # the four splits, then training
-        print(
-            f"{name:9} {size['clips']:4d} clips {size['groups']:4d} groups {size['seconds']:7.1f} s"
-        )
+    print_split_sizes(meta)
     if not splits["standard"].clips:
         print("no group drawn for Standard at this seed and fraction: try another --seed")
     if meta["terrain_not_held_out"]:
@@ -73,6 +77,16 @@ def build_splits_cmd(
         + (f" ({len(skipped)} unreadable clips left out)" if skipped else "")
     )
     return 1 if skipped else 0
+
+
+def print_split_sizes(meta: dict) -> None:
+    """Clips, groups and seconds of each split and of training, beside the paper's counts."""
+    for name, size in meta["sizes"].items():  # the four splits, then training
+        paper = PAPER_SPLIT_CLIPS.get(name)
+        print(
+            f"{name:9} {size['clips']:4d} clips {size['groups']:4d} groups "
+            f"{size['seconds']:7.1f} s" + (f"   (paper: {paper} clips)" if paper else "")
+        )
 
 
 def _parse_splits(text: str) -> list[str]:

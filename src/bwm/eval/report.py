@@ -51,6 +51,8 @@ PAPER_TABLE3: dict[str, dict[str, dict[str, float]]] = {
     },
 }
 """The paper's own Table 3 rows, printed under the measured ones."""
+PAPER_SPLIT_CLIPS = {"standard": 136, "terrain": 150, "ood": 136, "fall": 136}  # paper 4.1
+"""Clips per split in the paper's benchmark (AMASS, Bones-Seed, MotionMillion test sets)."""
 PAPER_MARK = "(paper, other corpus and simulator)"
 PERCENT_KEYS = ("success", "fell")
 

@@ -14,8 +14,12 @@ except through rule 3's fix-up of a terrain label that had none or all of its gr
 (or by giving a flat group its first box-terrain clip, which makes it a Terrain group).
 
 1. Pinned groups. `pinned_splits.json` (in this package) fixes the side of every group of the
-   21-clip sample corpus at seed 0: five flat clips held out as Standard, everything else in
-   training (the shipped `pretrained` was distilled without those five).
+   data bwm fetches, at seed 0: of the 21-clip sample corpus, five flat clips held out as
+   Standard and everything else in training (the shipped `pretrained` was distilled without
+   those five); of the real human captures (`bwm data humans`), the OMOMO take
+   `sub10_largebox_049` held out as Standard, the climb `mocap_climb_seq_1` as Terrain, and
+   the climb `mocap_climb_seq_0` and the other OMOMO take (whose holosoma retarget is a
+   training sample) in training. Pinned groups take no part in rules 2 and 3.
 2. Every other group (or every group at another seed) is held out iff a stable hash of
    (seed, split, group) maps below the split's fraction (`held_out_by_hash`): the decision
    depends on nothing else in the corpus, and the fraction is the expected share of groups.
@@ -83,9 +87,9 @@ PINNED_SEED = 0
 
 
 def pinned_sides() -> dict[str, str]:
-    """Group -> "standard" or "train" for the groups of the sample corpus (seed 0)."""
+    """Group -> "standard", "terrain" or "train" for the groups of the shipped data (seed 0)."""
     raw = json.loads((importlib.resources.files("bwm.eval") / "pinned_splits.json").read_text())
-    return {g: side for side in ("standard", "train") for g in raw[side]}
+    return {g: side for side in ("standard", "terrain", "train") for g in raw.get(side, ())}
 
 
 def group_hash(seed: int, split: str, group: str) -> float:
@@ -113,7 +117,7 @@ def held_out_groups(clips: list[ClipEntry], cfg: SplitCfg) -> tuple[set[str], li
     for key, members in groups.items():
         boxes = [c for c in members if _box_terrain(c)]
         if key in pinned:
-            if pinned[key] == "standard":
+            if pinned[key] != "train":
                 held.add(key)
         elif boxes:
             label = str(min(boxes, key=lambda c: c.name).label)

@@ -47,6 +47,20 @@ class FileResult:
     """Retargeting time (not counting reading and writing)."""
 
 
+def capture_group(path: Path, *, climb: bool) -> str:
+    """The split group of a retarget: every retarget of one known capture shares it.
+
+    OMOMO sequences are `omomo:<sequence>` (the group of holosoma's own retarget of the same
+    take among the sample clips), climb captures `climb:<folder>`; other files are their own
+    group (empty).
+    """
+    if climb:
+        return f"climb:{path.name}"
+    if path.suffix.lower() == ".pt":
+        return f"omomo:{path.stem}"
+    return ""
+
+
 def _read(path: Path, height_m: float | None):
     """The capture, the height to scale it by and where that came from, and its boxes if any."""
     from bwm.retarget.captures import (
@@ -117,6 +131,7 @@ def retarget_file(
         terrain=terrain,
         label="platform" if boxes is not None else None,
         source=f"retargeted from {path.name} ({human.skeleton}, height {height:.3f} m)",
+        group=capture_group(path, climb=boxes is not None),
     )
     return FileResult(str(path), clip, None, height, source, lines, report.num_frames, seconds)
 
