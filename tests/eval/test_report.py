@@ -33,7 +33,7 @@ def test_table3_shows_the_deciding_metrics_of_each_split():
         "bwm": {"standard": [_row(80.0, 1.0)], "ood": [_row(150.0, 0.0)]},
         "mlp": {"standard": [_row(90.0, 0.0)]},
     }
-    lines = table3(results).splitlines()
+    lines = table3(results, criteria=("bwm",)).splitlines()
     header = [c.strip() for c in lines[0].split("|")[1:-1]]
     assert header == [
         "policy",
@@ -46,6 +46,19 @@ def test_table3_shows_the_deciding_metrics_of_each_split():
     bwm, mlp = (line.split("|")[1:-1] for line in lines[2:4])
     assert [c.strip() for c in bwm] == ["bwm", "80.0", "10.0", "100.0", "150.0", "0"]
     assert mlp[4].strip() == "nan"  # not evaluated on OOD
+
+
+def test_table3_prints_sr_under_each_criterion_ours_first():
+    row = _row(80.0, 1.0, success_sonic=0.0, success_humanoid_gpt=1.0)
+    results = {"bwm": {"standard": [row, _row(80.0, 0.0, success_sonic=1.0)], "fall": [row]}}
+    lines = table3(results, criteria=("humanoid-gpt", "bwm", "sonic")).splitlines()
+    header = [c.strip() for c in lines[0].split("|")[1:-1]]
+    assert header[3:6] == ["Standard SR", "Standard SR (SONIC)", "Standard SR (H-GPT)"]
+    assert header[6:] == ["Fall SR†", "Fall SR† (SONIC)", "Fall SR† (H-GPT)", "Fall Jerk"]
+    cells = [c.strip() for c in lines[2].split("|")[1:-1]]
+    assert cells[3:6] == ["50.0", "50.0", "nan"]  # the second row has no H-GPT verdict
+    sonic_only = table3(results, criteria=("sonic",)).splitlines()[0]
+    assert "SR (SONIC)" in sonic_only and "Standard SR |" not in sonic_only
 
 
 def test_per_clip_rows_and_plot(tmp_path):

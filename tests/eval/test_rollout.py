@@ -20,18 +20,12 @@ from bwm.cli.eval_setup import env_factory, eval_env_cfg, make_env, policy_facto
 from bwm.eval.config import EvalCfg
 from bwm.eval.peers import HoldPeer
 from bwm.eval.policy import PeerActor
-from bwm.eval.rollout import (
-    control_dt_s,
-    end_effector_ids,
-    evaluate,
-    push_schedule,
-    rollout_batch,
-    score,
-)
+from bwm.eval.rollout import control_dt_s, evaluate, push_schedule, rollout_batch, score
 from bwm.motion.corpus import ClipEntry, Corpus, save_corpus
 from bwm.motion.io import write_npz
 from bwm.motion.motion import Motion
 from bwm.sim.scene import eval_physics, training_physics
+from bwm.state import BodyIndex
 
 
 def _still(g1, frames: int, name: str) -> Motion:
@@ -73,7 +67,10 @@ def test_a_fall_fails_the_clip_which_is_still_scored_to_its_end(still_corpus, ph
     env = make_env(eval_env_cfg(physics()), 0, still_corpus, 2)
     data = rollout_batch(env, PeerActor(HoldPeer(2)), torch.tensor([0, 1]), fallen=False)
     assert data["valid"].sum(1).tolist() == [39, 149]
-    ee = end_effector_ids(env.robot)
+    # Row k is the state after step k, against reference frame k + 1 (clamped at the clip's end).
+    assert data["ref_frame"][0, :39].tolist() == list(range(1, 40))
+    assert data["robot_torso_mat_w"].shape == (2, 149, 3, 3)
+    ee = BodyIndex.of(env.robot)
     short, long = score(data, "standard", EvalCfg(), ee, control_dt_s(env))
     assert short["success"] == 1.0 and short["mpkpe_w_mm"] < 50.0 and short["fell"] == 0.0
     assert long["success"] == 0.0 and long["frames"] == 149 and long["fell"] == 1.0
@@ -94,7 +91,7 @@ def test_pushes_knock_the_held_pose_over_sooner(still_corpus):
     assert (pushes[:, 2] == 0).all()  # horizontal
     assert push_schedule(39, 0.02, cfg, seed=1).equal(pushes)  # seeded
     env = make_env(eval_env_cfg(eval_physics()), 0, still_corpus, 1)
-    ee = end_effector_ids(env.robot)
+    ee = BodyIndex.of(env.robot)
     dt = control_dt_s(env)
     calm = score(
         rollout_batch(env, PeerActor(HoldPeer(1)), torch.tensor([0]), False),

@@ -11,7 +11,7 @@ from typing import Literal
 
 from bwm.cli import eval_setup as es
 from bwm.errors import BwmInputError
-from bwm.eval.config import EvalCfg
+from bwm.eval.config import CRITERIA, EvalCfg
 from bwm.eval.policy import HOLD
 from bwm.eval.report import perturb_table, summarize, sweep_plot, table3, write_rows
 from bwm.eval.rollout import evaluate
@@ -77,13 +77,25 @@ def _parse_splits(text: str) -> list[str]:
     return names
 
 
+def _criteria(choice: str) -> tuple[str, ...]:
+    return CRITERIA if choice == "all" else (choice,)
+
+
 def _notes(
-    cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str], empty: list[str]
+    cfg: EvalCfg,
+    scene: SceneCfg,
+    split_meta: dict,
+    warnings: list[str],
+    empty: list[str],
+    criteria: tuple[str, ...] = CRITERIA,
 ) -> list[str]:
-    th = ", ".join(f"{k} {v}" for k, v in cfg.thresholds().items() if not k.startswith("push"))
     kept = split_meta.get("terrain_not_held_out") or []
     lines = [
-        f"Criterion: {th}.",
+        f"Criterion {name}: {', '.join(f'{k} {v}' for k, v in th.items())}."
+        for name, th in cfg.criteria().items()
+        if name in criteria
+    ]
+    lines += [
         f"Physics: profile {scene.profile!r} ({scene.actuation} actuation, "
         f"{1 / scene.timestep_s:.0f} Hz physics, {scene.cone} cones, "
         f"{scene.solver_iterations} solver iterations, floor friction {scene.floor_friction}), "
@@ -125,11 +137,13 @@ def run_eval(
     out: Path,
     physics: str = "eval",
     perturb: bool = False,
+    criteria: tuple[str, ...] = CRITERIA,
 ) -> dict[str, dict[str, list[dict]]]:
     """Evaluate each policy on each split; print Table 3; write per-clip CSV and JSON.
 
     `hold` is always among the rows. With `perturb` the Standard split is also played under
     random pelvis pushes (`cfg.push_seeds` per clip) and the falls are printed per policy.
+    Every clip is judged by every criterion; `criteria` are the SR columns printed.
     """
     # The split folder first: a bad one is refused before any policy or worker is built.
     split_meta = read_meta(split_dir)
@@ -160,14 +174,17 @@ def run_eval(
         if perturb:
             standard = corpora["standard"]
             pushed[name] = evaluate(make_env, make_policy, standard, "standard", cfg, perturb=True)
-    print(table3(results, _notes(cfg, scene, split_meta, warnings, empty), paper_rows=True))
+    notes = _notes(cfg, scene, split_meta, warnings, empty, criteria)
+    print(table3(results, notes, paper_rows=True, criteria=criteria))
     if perturb:
         print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
-        print(perturb_table(pushed))
+        print(perturb_table(pushed, criteria))
     meta = {
         "physics": asdict(scene),
         "simulator": "mujoco",
         "thresholds": cfg.thresholds(),
+        "criteria": cfg.criteria(),
+        "criteria_shown": list(criteria),
         "policies": {
             names[s]: {"spec": s, "trained_in": trained[s], "physics": asdict(envs[s][1])}
             for s in policies
@@ -196,6 +213,7 @@ def eval_cmd(
     physics: Literal["eval", "training"] = "eval",
     perturb: bool = False,
     push_seeds: int = 5,
+    criterion: Literal["all", "bwm", "sonic", "humanoid-gpt"] = "all",
 ) -> int:
     """Score policies on the splits of `bwm eval build-splits`, in MuJoCo on the CPU.
 
@@ -212,9 +230,13 @@ def eval_cmd(
             physics no policy trained in) or "training" (the training simulator's).
         perturb: Also play the Standard split under random pelvis pushes and report falls.
         push_seeds: Push schedules per clip with --perturb.
+        criterion: Whose SR Table 3 prints: bwm's, SONIC's, Humanoid-GPT's, or all three (ours
+            first). Every criterion is computed either way (they are cheap next to the
+            rollouts) and every per-clip row carries all three verdicts.
     """
     cfg = EvalCfg(r_safe=r_safe, workers=workers, backend=backend, push_seeds=push_seeds)
-    run_eval(policies, split_dir, _parse_splits(splits), cfg, out, physics, perturb)
+    split_names = _parse_splits(splits)
+    run_eval(policies, split_dir, split_names, cfg, out, physics, perturb, _criteria(criterion))
     return 0
 
 

@@ -4,10 +4,12 @@ Every function takes a batch of clips padded to a common length T with a `valid`
 (B, T) (True on the clip's own frames) and returns one value per clip, (B,). Positions are in
 metres and results in the paper's units: MPKPE, RootPos in mm, RootVel in mm/s, Jerk in rad/s^3.
 
-Which frames fail is decided by the deviation criterion of paper 4.1 (`frame_failures`): the
-fall terms the training terminations use, plus terms that fail a body not doing what the
-reference does (its pose about its root, its displacement over the last seconds, and on terrain
-its absolute position). The thresholds are `bwm.eval.config.EvalCfg` fields.
+Which frames fail is decided by bwm's deviation criterion of paper 4.1 (`frame_failures`): the
+robot is down (absolute, `bwm.eval.criteria.fell_frames`), the fall terms the training
+terminations use (relative to the reference), and terms that fail a body not doing what the
+reference does (its pose about its root, its heading, its displacement over the last seconds,
+and on terrain its absolute position). The thresholds are `bwm.eval.config.EvalCfg` fields; the
+published criteria computed beside it are in `bwm.eval.criteria`.
 """
 
 from __future__ import annotations
@@ -16,17 +18,20 @@ import torch
 from torch import Tensor
 
 from bwm.eval.config import EvalCfg
+from bwm.eval.criteria import fell_frames, wrap_rad, yaw_rad
+from bwm.state import BodyIndex
 
 FAILURE_TERMS = (
+    "down",
     "fall_height",
     "fall_tilt",
     "fall_end_effector",
     "pose",
+    "heading",
     "displacement",
     "terrain_root",
 )
-"""Every term of the criterion, in the order a per-clip row names the first one that failed."""
-FALL_TERMS = FAILURE_TERMS[:3]
+"""Every term of bwm's criterion, in the order a per-clip row names the first one that failed."""
 
 
 def masked_time_mean(x: Tensor, valid: Tensor) -> Tensor:
@@ -81,7 +86,7 @@ def heading_frame(pos_w: Tensor, root_mat_w: Tensor, root: int = 0) -> Tensor:
         root: Index of the root keypoint.
     """
     rel = pos_w - pos_w[:, :, root : root + 1]
-    yaw = torch.atan2(root_mat_w[..., 1, 0], root_mat_w[..., 0, 0])[..., None]
+    yaw = yaw_rad(root_mat_w)[..., None]
     c, s = torch.cos(yaw), torch.sin(yaw)
     x, y = rel[..., 0], rel[..., 1]
     return torch.stack([c * x + s * y, -s * x + c * y, rel[..., 2]], dim=-1)
@@ -121,55 +126,67 @@ def displacement_error_m(
     return (d_robot - d_ref).norm(dim=-1)
 
 
+def heading_error_rad(robot_root_mat_w: Tensor, ref_root_mat_w: Tensor) -> Tensor:
+    """|wrap(yaw_robot - yaw_ref)| of the root, (B, T, 3, 3) twice -> (B, T) rad.
+
+    Zero where the reference's heading is undefined: its root's x axis within 30 degrees of
+    the vertical (lying on the back or the front), where a yaw is noise, not a direction.
+    """
+    defined = ref_root_mat_w[..., :2, 0].norm(dim=-1) > 0.5
+    err = wrap_rad(yaw_rad(robot_root_mat_w) - yaw_rad(ref_root_mat_w)).abs()
+    return torch.where(defined, err, torch.zeros_like(err))
+
+
 def frame_failures(
     data: dict[str, Tensor],
     cfg: EvalCfg,
-    end_effectors: Tensor,
+    bodies: BodyIndex,
     terrain: bool,
     dt_s: float,
-    root: int = 0,
     since: Tensor | None = None,
 ) -> dict[str, Tensor]:
-    """Each term of the deviation criterion, (B, T) bool, in `FAILURE_TERMS` order.
+    """Each term of bwm's criterion, (B, T) bool, in `FAILURE_TERMS` order.
 
     Args:
         data: Trajectories: `robot_body_pos_w`, `ref_body_pos_w` (B, T, K, 3);
-            `robot_root_mat_w`, `ref_root_mat_w` (B, T, 3, 3).
+            `{robot,ref}_root_mat_w`, `{robot,ref}_torso_mat_w` (B, T, 3, 3).
         cfg: The thresholds.
-        end_effectors: Keypoint indices of the end effectors (E,).
+        bodies: Where the root, torso, feet and end effectors are among the tracked bodies.
         terrain: Score the world-frame root position too (Terrain split).
         dt_s: Frame period.
-        root: Index of the root keypoint.
         since: First frame (B,) the displacement term may look back to (recovery windows).
     """
     rp, fp = data["robot_body_pos_w"], data["ref_body_pos_w"]
     rm, fm = data["robot_root_mat_w"], data["ref_root_mat_w"]
-    ee_err = (rp[:, :, end_effectors, 2] - fp[:, :, end_effectors, 2]).abs()
+    root, ee = bodies.root, bodies.end_effectors
+    ee_err = (rp[:, :, ee, 2] - fp[:, :, ee, 2]).abs()
     window = round(cfg.displacement_window_s / dt_s)
     root_err = (rp[:, :, root] - fp[:, :, root]).norm(dim=-1)
     return {
+        "down": fell_frames(data, bodies, cfg, dt_s),
         "fall_height": (rp[:, :, root, 2] - fp[:, :, root, 2]).abs() > cfg.fall_height_m,
         # The z component of gravity in the root frame is -R[2, 2].
         "fall_tilt": (rm[..., 2, 2] - fm[..., 2, 2]).abs() > cfg.fall_tilt,
         "fall_end_effector": (ee_err > cfg.fall_end_effector_height_m).any(-1),
         "pose": pose_error_m(rp, rm, fp, fm, root) > cfg.pose_error_m,
+        "heading": heading_error_rad(rm, fm) > cfg.heading_error_rad,
         "displacement": displacement_error_m(rp[:, :, root], fp[:, :, root], window, since)
         > cfg.displacement_error_m,
         "terrain_root": (root_err > cfg.terrain_root_error_m) & terrain,
     }
 
 
-def any_failure(terms: dict[str, Tensor], names: tuple[str, ...] = FAILURE_TERMS) -> Tensor:
-    """Frames (B, T) where any of the terms `names` fails."""
-    return torch.stack([terms[n] for n in names]).any(0)
+def any_failure(terms: dict[str, Tensor]) -> Tensor:
+    """Frames (B, T) where any of the terms fails."""
+    return torch.stack(list(terms.values())).any(0)
 
 
 def first_failure(terms: dict[str, Tensor], valid: Tensor) -> tuple[Tensor, Tensor]:
-    """Index into `FAILURE_TERMS` (B,) and frame (B,) of each clip's first failure, -1 if none.
+    """Index into `terms` (B,) and frame (B,) of each clip's first failure, -1 if none.
 
-    When several terms fail on that frame the first in `FAILURE_TERMS` order is named.
+    When several terms fail on that frame the first in the dict's order is named.
     """
-    stacked = torch.stack([terms[n] for n in FAILURE_TERMS], -1) & valid[..., None]
+    stacked = torch.stack(list(terms.values()), -1) & valid[..., None]
     bad = stacked.any(-1)
     none = torch.full((bad.shape[0],), -1, dtype=torch.long, device=bad.device)
     first = torch.where(bad.any(1), bad.float().argmax(1), none)

@@ -9,18 +9,28 @@ stretch of an otherwise plausible clip) come whole-clip kinds: the entire clip b
 limits, the entire clip self-penetrating, the entire clip at 3x speed, so the OOD split is not
 mostly an in-distribution clip with a short glitch. Whole-clip kinds ramp in over the first
 `ramp_s` so the robot is not started inside its own body or past its limits.
+
+Beside each OOD clip `bwm eval build-splits` writes its plausible reference
+(`plausible_reference`, in `plausible_path`): what the clip asked for before it was made
+implausible, frame by frame. The OOD split's MPKPE and its freeze test compare the robot with
+that, not with the glitches, the sunk floor or the joints past their limits.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
+from bwm.errors import BwmInputError
+from bwm.motion.io import read_motion
+from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.motion.quat import rotation
 from bwm.motion.resample import resample
+from bwm.robots.model import RobotModel
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -182,3 +192,56 @@ def make_ood(m: Motion, kind: str, seed: int, cfg: OODCfg | None = None) -> Moti
     if kind not in OOD_KINDS:
         raise KeyError(f"unknown OOD kind {kind!r}; known: {', '.join(OOD_KINDS)}")
     return OOD_KINDS[kind](m, cfg or OODCfg(), np.random.default_rng(seed))
+
+
+RETIMED_KINDS = ("too_fast", "too_fast_3x")
+"""Kinds that change the clip's timing: no frame of the source clip lines up with theirs."""
+
+
+def plausible_reference(source: Motion, ood: Motion, joint_range_rad: np.ndarray) -> Motion:
+    """What the OOD clip `ood` asked for before it was made implausible, frame-aligned with it.
+
+    For every kind that keeps the source clip's timing this is the source clip itself (the
+    glitches, the sway, the sunk floor, the crossed arms and the amplified joints undone); for
+    the sped-up kinds (`RETIMED_KINDS`) it is the OOD clip, whose poses are the source's and
+    only their speed is implausible. Either way the joints are clipped to the robot's limits.
+
+    Args:
+        source: The clip `ood` was made from.
+        ood: The output of `make_ood` on `source`.
+        joint_range_rad: Joint limits in control order (J, 2).
+    """
+    base = ood if ood.meta["ood_kind"] in RETIMED_KINDS else source
+    if base.num_frames != ood.num_frames:
+        raise ValueError(f"{ood.name}: {base.num_frames} frames, the OOD clip {ood.num_frames}")
+    q = np.clip(base.joint_pos, joint_range_rad[:, 0], joint_range_rad[:, 1])
+    return replace(
+        ood,
+        name=f"{ood.name}__plausible",
+        root_pos_w=base.root_pos_w,
+        root_quat_w=base.root_quat_w,
+        joint_pos=q,
+    )
+
+
+def plausible_path(motion_path: Path) -> Path:
+    """Where the plausible reference of the OOD clip at `motion_path` is written."""
+    return motion_path.with_name(f"{motion_path.stem}.plausible.npz")
+
+
+def plausible_body_pos_w(motion_path: Path, rm: RobotModel) -> np.ndarray:
+    """Tracked-body positions (F, K, 3) of the plausible reference beside an OOD clip.
+
+    Raises:
+        BwmInputError: When the split folder predates plausible references.
+    """
+    path = plausible_path(Path(motion_path))
+    if not path.exists():
+        raise BwmInputError(
+            path,
+            "no plausible reference beside this OOD clip",
+            "rerun `bwm eval build-splits` (it writes one beside every OOD clip)",
+        )
+    kin = forward_kinematics(rm, read_motion(path, rm.robot.joint_names))
+    ids = [kin.body_names.index(b) for b in rm.robot.tracked_bodies]
+    return kin.body_pos_w[:, ids]

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from bwm.atomic import atomic_write, atomic_write_text
+from bwm.eval.config import CRITERIA, success_key
 from bwm.report import markdown_table
 
 SPLIT_NAMES = {"standard": "Standard", "terrain": "Terrain", "ood": "OOD", "fall": "Fall"}
@@ -52,7 +53,9 @@ PAPER_TABLE3: dict[str, dict[str, dict[str, float]]] = {
 }
 """The paper's own Table 3 rows, printed under the measured ones."""
 PAPER_MARK = "(paper, other corpus and simulator)"
-PERCENT_KEYS = ("success", "fell")
+CRITERION_LABELS = {"bwm": "", "sonic": " (SONIC)", "humanoid-gpt": " (H-GPT)"}
+"""What follows `SR` in a column judged by each criterion (bwm's own is plain `SR`)."""
+PERCENT_KEYS = (*(success_key(c) for c in CRITERIA), "fell", "frozen")
 
 
 def summarize(rows: list[dict]) -> dict[str, float]:
@@ -69,49 +72,69 @@ def summarize(rows: list[dict]) -> dict[str, float]:
     return out
 
 
+def split_columns(split: str, criteria: Sequence[str] = CRITERIA) -> list[tuple[str, str]]:
+    """(row key, column label) of a split's Table 3 columns, SR once per criterion."""
+    out = []
+    for key, label in SPLIT_COLUMNS[split]:
+        if key != "success":
+            out.append((key, label))
+            continue
+        out += [(success_key(c), label + CRITERION_LABELS[c]) for c in criteria]
+    return out
+
+
 def table3(
     results: dict[str, dict[str, list[dict]]],
     notes: Sequence[str] = (),
     paper_rows: bool = False,
+    criteria: Sequence[str] = CRITERIA,
 ) -> str:
     """Markdown table: one row per policy, the deciding metrics of each split evaluated.
 
-    With `paper_rows` the paper's own rows follow the measured ones, marked as such; `notes`
-    are printed under the table (thresholds, physics, what was not held out).
+    SR is printed once per criterion of `criteria` (in `CRITERIA` order: ours first). With
+    `paper_rows` the paper's own rows follow the measured ones, marked as such, their SR in
+    the plain `SR` column; `notes` are printed under the table (thresholds, physics, what was
+    not held out).
     """
+    criteria = [c for c in CRITERIA if c in criteria]
     splits = [s for s in SPLIT_COLUMNS if any(s in r for r in results.values())]
-    header = ["policy"] + [
-        f"{SPLIT_NAMES[s]} {label}" for s in splits for _, label in SPLIT_COLUMNS[s]
-    ]
+    columns = {s: split_columns(s, criteria) for s in splits}
+    header = ["policy"] + [f"{SPLIT_NAMES[s]} {label}" for s in splits for _, label in columns[s]]
     rows = []
     for policy, per_split in results.items():
         row: list[object] = [policy]
         for s in splits:
             means = summarize(per_split.get(s, []))
-            row += [means.get(key, math.nan) for key, _ in SPLIT_COLUMNS[s]]
+            row += [means.get(key, math.nan) for key, _ in columns[s]]
         rows.append(row)
     if paper_rows:
         for name, per_split in PAPER_TABLE3.items():
             row = [f"{name} {PAPER_MARK}"]
             for s in splits:
-                row += [per_split[s].get(key, math.nan) for key, _ in SPLIT_COLUMNS[s]]
+                row += [per_split[s].get(key, math.nan) for key, _ in columns[s]]
             rows.append(row)
     note = (
-        "MPKPE (about each side's root), RootPos in mm, RootVel in mm/s, Jerk in rad/s^3, SR in "
-        "%. SR† on Fall is a recovery rate."
+        "MPKPE (about each side's root; on OOD about the plausible reference), RootPos in mm, "
+        "RootVel in mm/s, Jerk in rad/s^3, SR in %. SR is bwm's criterion; on OOD it is "
+        "survival (never down, never frozen while the reference moves). SR (SONIC) and "
+        "SR (H-GPT) are those trackers' own evaluation terminations (on OOD against the "
+        "reference as given). SR† on Fall is a recovery rate under each criterion."
     )
     return "\n".join([markdown_table(header, rows), note, *notes])
 
 
-def perturb_table(results: dict[str, list[dict]]) -> str:
-    """Falls under random pelvis pushes on the Standard split, one row per policy."""
-    header = ["policy", "rollouts", "falls", "fall %", "SR %", "MPKPE"]
+def perturb_table(results: dict[str, list[dict]], criteria: Sequence[str] = CRITERIA) -> str:
+    """Falls (absolute: the robot down) under random pelvis pushes, one row per policy."""
+    criteria = [c for c in CRITERIA if c in criteria]
+    sr = [(success_key(c), f"SR{CRITERION_LABELS[c]} %") for c in criteria]
+    header = ["policy", "rollouts", "falls", "fall %", *(label for _, label in sr), "MPKPE"]
     rows = []
     for policy, clips in results.items():
         means = summarize(clips)
         falls = sum(int(r["fell"]) for r in clips)
         row = [policy, len(clips), falls, means.get("fell", math.nan)]
-        rows.append([*row, means.get("success", math.nan), means.get("mpkpe_mm", math.nan)])
+        row += [means.get(key, math.nan) for key, _ in sr]
+        rows.append([*row, means.get("mpkpe_mm", math.nan)])
     return markdown_table(header, rows)
 
 

@@ -4,9 +4,11 @@ Every clip is played to its end whatever happens (no terminations, no resets), w
 root-translation block zero, no noise and no randomization. The environment is built by a
 higher layer (`bwm.cli.eval` builds the tracking environment with its evaluation config and
 physics profile) and reaches this module as a factory; rollouts talk to it only through the
-small `EvalEnv` protocol. A frame fails by the deviation criterion of `bwm.eval.metrics`;
-SR fails a clip on any failed frame, and on the Fall split success means the last
-`recovery_hold_s` pass the whole criterion.
+small `EvalEnv` protocol. Every clip is judged by each criterion (`CRITERIA`): bwm's deviation
+criterion of `bwm.eval.metrics` (`success`) and the published ones of `bwm.eval.criteria`
+(`success_sonic`, `success_humanoid_gpt`); SR fails a clip on any failed frame, and on the
+Fall split success means the last `recovery_hold_s` pass. On the OOD split `success` is
+survival: never down and never frozen while the plausible reference moves.
 """
 
 from __future__ import annotations
@@ -21,11 +23,15 @@ from typing import Any, Protocol
 import torch
 from torch import Tensor
 
+from bwm.eval import criteria as cr
 from bwm.eval import metrics as mt
-from bwm.eval.config import EvalCfg
+from bwm.eval.config import CRITERIA, EvalCfg, success_key
+from bwm.eval.ood import plausible_body_pos_w
 from bwm.eval.policy import EvalActor
 from bwm.motion.corpus import Corpus
 from bwm.parallel import process_pool, ray_remote
+from bwm.robots.model import RobotModel
+from bwm.state import BodyIndex
 
 
 class EvalEnv(Protocol):
@@ -47,7 +53,10 @@ class EvalEnv(Protocol):
         """Play clips from frames in envs (optionally from fallen poses); the observation."""
 
     def step(self, action: Tensor) -> tuple[Any, Tensor, Tensor, dict]:
-        """One control period; (observation, reward, done, info)."""
+        """One control period; (observation, reward, done, info).
+
+        info["frame"] (N,) is each env's reference frame within its clip.
+        """
 
     def robot_state(self) -> Any:
         """The robot on the tracked bodies (a `TrackState`)."""
@@ -67,16 +76,19 @@ def control_dt_s(env: EvalEnv) -> float:
     return float(env.scene_info.timestep_s * env.scene_info.decimation)
 
 
-def _record(robot, ref, fired: Tensor, m2: Tensor, n: int) -> dict[str, Tensor]:
+def _record(robot, ref, info: dict, torso: int, fired: Tensor, m2: Tensor, n: int) -> dict:
     r = robot.root_index
     return {
         "robot_body_pos_w": robot.body_pos_w[:n].cpu(),
         "ref_body_pos_w": ref.body_pos_w[:n].cpu(),
         "robot_root_mat_w": robot.body_mat_w[:n, r].cpu(),
         "ref_root_mat_w": ref.body_mat_w[:n, r].cpu(),
+        "robot_torso_mat_w": robot.body_mat_w[:n, torso].cpu(),
+        "ref_torso_mat_w": ref.body_mat_w[:n, torso].cpu(),
         "robot_root_lin_vel_w": robot.body_lin_vel_w[:n, r].cpu(),
         "ref_root_lin_vel_w": ref.body_lin_vel_w[:n, r].cpu(),
         "robot_joint_pos": robot.joint_pos[:n].cpu(),
+        "ref_frame": info["frame"][:n].cpu(),
         "fired": fired[:n].cpu(),
         "m2": m2[:n].cpu(),
     }
@@ -125,6 +137,7 @@ def rollout_batch(
     policy.reset(torch.ones(env.num_envs, dtype=torch.bool))
     lengths = env.lib.clip_len[clip_ids].cpu()
     pelvis = torch.as_tensor(env.scene_info.body_ids((env.robot.root_body,)))
+    torso = BodyIndex.of(env.robot).torso
     rows = []
     robot, ref = env.robot_state(), env.reference_state()
     for k in range(int(lengths.max()) - 1):
@@ -135,9 +148,9 @@ def rollout_batch(
                 torch.arange(env.num_envs), pelvis, force, torch.zeros_like(force)
             )
         action, fired, m2 = policy.act(obs, robot, ref)
-        obs, _, _, _ = env.step(action)
+        obs, _, _, info = env.step(action)
         robot, ref = env.robot_state(), env.reference_state()
-        rows.append(_record(robot, ref, fired, m2, n))
+        rows.append(_record(robot, ref, info, torso, fired, m2, n))
     if pushes is not None:  # the wrench persists in the simulator: leave none behind
         zero = torch.zeros(env.num_envs, 1, 3)
         env.sim.set_external_wrench(torch.arange(env.num_envs), pelvis, zero, zero)
@@ -146,61 +159,91 @@ def rollout_batch(
     return data
 
 
-def end_effector_ids(robot) -> Tensor:
-    """Indices of the robot's end effectors among its tracked bodies."""
-    names = list(robot.tracked_bodies)
-    return torch.tensor([names.index(b) for b in robot.end_effector_bodies])
-
-
-def score(
+def judge(
     data: dict[str, Tensor],
     split: str,
     cfg: EvalCfg,
-    end_effectors: Tensor,
+    bodies: BodyIndex,
     dt_s: float,
-    root: int = 0,
+    since: Tensor | None = None,
+) -> dict[str, dict[str, Tensor]]:
+    """Per-frame failures (B, T) of every criterion in `CRITERIA`, and on OOD of survival.
+
+    On the OOD split `data` must hold `plausible_body_pos_w` (B, T, K, 3), the plausible
+    reference the freeze test compares with. `since` is the Fall split's recovery start.
+    """
+    out = {
+        "bwm": mt.frame_failures(data, cfg, bodies, split == "terrain", dt_s, since),
+        "sonic": cr.sonic_failures(data, bodies, cfg.sonic),
+        "humanoid-gpt": cr.humanoid_gpt_failures(data, bodies, cfg.humanoid_gpt),
+    }
+    if split == "ood":
+        frozen = cr.frozen_frames(data["robot_body_pos_w"], data["plausible_body_pos_w"], cfg, dt_s)
+        out["ood"] = {"down": out["bwm"]["down"], "frozen": frozen}
+    return out
+
+
+def score(
+    data: dict[str, Tensor], split: str, cfg: EvalCfg, bodies: BodyIndex, dt_s: float
 ) -> list[dict]:
-    """Per-clip metrics and the criterion's verdict from a `rollout_batch` result.
+    """Per-clip metrics and every criterion's verdict from a `rollout_batch` result.
 
     MPKPE (`mpkpe_mm`) is about each side's root (paper 4.1: root position carries no meaning
-    on flat ground); the world-frame one is `mpkpe_w_mm`. `dt_s` is the environment's control
-    period (`control_dt_s`): windows, hold times and jerk are in its frames.
+    on flat ground); the world-frame one is `mpkpe_w_mm`. On OOD both are against the
+    plausible reference and `mpkpe_given_mm` is against the reference as given. `success` is
+    bwm's verdict (OOD: survival), `success_sonic` and `success_humanoid_gpt` the published
+    criteria's; `fell` is the absolute fall (`bwm.eval.criteria.fell_frames`). `dt_s` is the
+    environment's control period (`control_dt_s`): windows, hold times and jerk are in its
+    frames.
     """
     v = data["valid"]
-    fall = split == "fall"
     hold = round(cfg.recovery_hold_s / dt_s)
-    since = mt.recovery_start(v, hold) if fall else None
-    terms = mt.frame_failures(data, cfg, end_effectors, split == "terrain", dt_s, root, since)
-    failed = mt.any_failure(terms)
+    since = mt.recovery_start(v, hold) if split == "fall" else None
+    verdicts = judge(data, split, cfg, bodies, dt_s, since)
+    judged = v
     if since is not None:
-        ok = mt.recovered(failed, v, hold)
-        t = torch.arange(v.shape[1]).expand_as(v)
-        judged = v & (t >= since[:, None])
-    else:
-        ok, judged = mt.success(failed, v), v
-    term, frame = mt.first_failure(terms, judged)
-    bp, fp = data["robot_body_pos_w"], data["ref_body_pos_w"]
+        judged = v & (torch.arange(v.shape[1])[None] >= since[:, None])
+
+    def passed(terms: dict[str, Tensor]) -> Tensor:
+        failed = mt.any_failure(terms)
+        return (
+            mt.recovered(failed, v, hold) if since is not None else mt.success(failed, v)
+        ).float()
+
+    ours = "ood" if split == "ood" else "bwm"
+    term, frame = mt.first_failure(verdicts[ours], judged)
+    bp, fp, root = data["robot_body_pos_w"], data["ref_body_pos_w"], bodies.root
+    target = data["plausible_body_pos_w"] if split == "ood" else fp
     res = {
-        "mpkpe_mm": mt.root_relative_mpkpe_mm(bp, fp, v, root),
-        "mpkpe_w_mm": mt.mpkpe_mm(bp, fp, v),
+        "mpkpe_mm": mt.root_relative_mpkpe_mm(bp, target, v, root),
+        "mpkpe_w_mm": mt.mpkpe_mm(bp, target, v),
         "root_pos_mm": mt.root_pos_mm(bp[:, :, root], fp[:, :, root], v),
         "root_vel_mm_s": mt.root_vel_mm_s(
             data["robot_root_lin_vel_w"], data["ref_root_lin_vel_w"], v
         ),
         "jerk_rad_s3": mt.jerk_rad_s3(data["robot_joint_pos"], v, dt_s),
-        "success": ok.float(),
-        "fell": (mt.any_failure(terms, mt.FALL_TERMS) & v).any(1).float(),
+        **{success_key(c): passed(verdicts[ours if c == "bwm" else c]) for c in CRITERIA},
+        "fell": (verdicts["bwm"]["down"] & v).any(1).float(),
         "fire_rate": mt.masked_time_mean(data["fired"].float(), v),
         "frames": v.sum(1).float(),
     }
+    if split == "ood":
+        res["mpkpe_given_mm"] = mt.root_relative_mpkpe_mm(bp, fp, v, root)
+        res["frozen"] = (verdicts["ood"]["frozen"] & v).any(1).float()
+    names = list(verdicts[ours])
     rows = []
     for i in range(v.shape[0]):
         row: dict = {k: float(x[i]) for k, x in res.items()}
         bad = int(term[i]) >= 0
-        row["failed_term"] = mt.FAILURE_TERMS[int(term[i])] if bad else None
+        row["failed_term"] = names[int(term[i])] if bad else None
         row["failed_at_s"] = round(float(frame[i] + 1) * dt_s, 3) if bad else None
         rows.append(row)
     return rows
+
+
+def _plausible(positions: list[Tensor], frames: Tensor) -> Tensor:
+    """Plausible-reference keypoints (B, T, K, 3) at the recorded reference frames (B, T)."""
+    return torch.stack([p[frames[i].clamp(0, len(p) - 1)] for i, p in enumerate(positions)])
 
 
 def _evaluate_chunk(args) -> list[dict]:
@@ -209,8 +252,13 @@ def _evaluate_chunk(args) -> list[dict]:
     env = make_env(corpus, min(cfg.batch_envs, len(items)))
     policy = make_policy(env.num_envs)
     names = [c.name for c in corpus.clips]
-    ee, dt = end_effector_ids(env.robot), control_dt_s(env)
-    root = list(env.robot.tracked_bodies).index(env.robot.root_body)
+    bodies, dt = BodyIndex.of(env.robot), control_dt_s(env)
+    plausible: dict[str, Tensor] = {}
+    if split == "ood":
+        rm = RobotModel.build(env.robot)
+        for name in {c for c, _ in items}:
+            pos = plausible_body_pos_w(corpus.path(corpus.clip(name).motion), rm)
+            plausible[name] = torch.as_tensor(pos, dtype=torch.float32)
     rows = []
     for start in range(0, len(items), env.num_envs):
         chunk = items[start : start + env.num_envs]
@@ -222,7 +270,11 @@ def _evaluate_chunk(args) -> list[dict]:
                 [push_schedule(steps, dt, cfg, _push_seed(cfg, c, s)) for c, s in chunk]
             )
         data = rollout_batch(env, policy, ids, split == "fall", pushes)
-        for (name, seed), row in zip(chunk, score(data, split, cfg, ee, dt, root), strict=True):
+        if plausible:
+            data["plausible_body_pos_w"] = _plausible(
+                [plausible[c] for c, _ in chunk], data["ref_frame"]
+            )
+        for (name, seed), row in zip(chunk, score(data, split, cfg, bodies, dt), strict=True):
             extra = {"push_seed": seed} if perturb else {}
             rows.append({"clip": name, "policy": policy.name, **extra, **row})
     return rows

@@ -25,7 +25,7 @@ import numpy as np
 
 from bwm.atomic import atomic_write_text
 from bwm.errors import BwmInputError
-from bwm.eval.ood import OOD_KINDS, OODCfg, make_ood
+from bwm.eval.ood import OOD_KINDS, OODCfg, make_ood, plausible_path, plausible_reference
 from bwm.motion.corpus import ClipEntry, Corpus, load_corpus, save_corpus
 from bwm.motion.io import read_motion, write_npz
 from bwm.robots import get_robot
@@ -86,6 +86,8 @@ def _ood_clips(standard: list[ClipEntry], out: Path, cfg: SplitCfg, rm: RobotMod
             kind = kinds[n % len(kinds)]
             bad = make_ood(motion, kind, seed=cfg.seed * 1000 + n, cfg=cfg.ood)
             write_npz(out / f"{bad.name}.npz", bad, rm)
+            plausible = plausible_reference(motion, bad, rm.joint_range_rad)
+            write_npz(plausible_path(out / f"{bad.name}.npz"), plausible, rm)
             clips.append(
                 ClipEntry(
                     name=bad.name,
