@@ -37,19 +37,30 @@ def split_dir(g1, g1_model, tmp_path_factory):
 
 def test_table3_has_hold_the_paper_rows_and_the_criterion(split_dir, tmp_path, capsys):
     cfg = EvalCfg(workers=1, push_seeds=2)
-    results = run_eval([], split_dir, ["standard", "terrain"], cfg, tmp_path, perturb=True)
+    splits = ["standard", "terrain", "ood"]
+    results = run_eval([], split_dir, splits, cfg, tmp_path, perturb=True)
     assert list(results) == ["hold"]  # hold is always a row
     out = capsys.readouterr().out
     assert "| hold " in out and "SONIC (paper, other corpus and simulator)" in out
     assert "GigaBrain-WBC-0.5 (paper, other corpus and simulator)" in out
     assert "pose_error_m 0.25" in out and "profile 'eval' (torque actuation, 1000 Hz" in out
+    assert "Criterion sonic: anchor_height_m 0.25, anchor_ori_sq_rad2 1.0" in out
+    assert "| OOD SR | OOD SR (SONIC) | OOD SR (H-GPT) |" in out
     assert "under pelvis pushes (2 seeds per clip)" in out
     assert "No clips in split(s) ['terrain']" in out  # the flat corpus has no terrain
     record = json.loads((tmp_path / "eval.json").read_text())
     assert record["meta"]["physics"]["actuation"] == "torque"
     assert record["meta"]["thresholds"]["displacement_error_m"] == 0.5
+    criteria = record["meta"]["criteria"]
+    assert criteria["humanoid-gpt"] == {"height_m": 0.25, "rotation_rad": 1.0}
+    assert criteria["bwm"]["heading_error_rad"] == 0.5 and record["meta"]["criteria_shown"]
     rows = record["rows"]
-    assert {r["split"] for r in rows} == {"standard", "standard_perturbed"}
+    assert {r["split"] for r in rows} == {"standard", "standard_perturbed", "ood"}
+    # OOD rows: survival, MPKPE against the plausible reference and against the one given.
+    ood = [r for r in rows if r["split"] == "ood"]
+    assert len(ood) == 2 and all(
+        {"frozen", "mpkpe_given_mm", "success_sonic"} <= set(r) for r in ood
+    )
     assert all(r["policy"] == "hold" for r in rows)
     assert sorted(r["push_seed"] for r in rows if r["split"] == "standard_perturbed") == [0, 1]
     clips = json.loads((tmp_path / "eval_clips.json").read_text())
