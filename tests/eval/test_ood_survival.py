@@ -14,8 +14,11 @@ import pytest
 from tests.eval.trajectories import clip, fallen, still, track, verdict
 
 from bwm.errors import BwmInputError
+from bwm.eval.config import EvalCfg
 from bwm.eval.ood import OOD_KINDS, RETIMED_KINDS, make_ood, plausible_body_pos_w
 from bwm.eval.ood import plausible_reference as plausible_of
+from bwm.eval.rollout import evaluate
+from bwm.motion.corpus import ClipEntry, Corpus
 from bwm.motion.io import write_npz
 
 SOURCES = ("walk_forward_loop_002__A022", "fallAndGetUp1_subject1")
@@ -95,6 +98,13 @@ def test_plausible_positions_read_back_and_a_missing_file_is_one_clear_error(
     clip_path = tmp_path / "x__ood_ground_penetration.npz"
     with pytest.raises(BwmInputError, match="rerun `bwm eval build-splits`"):
         plausible_body_pos_w(clip_path, g1_model)
+    corpus = Corpus(
+        root=tmp_path,
+        robot="g1",
+        clips=(ClipEntry(name="x", motion=clip_path.name, num_frames=2, duration_s=0.02),),
+    )
+    with pytest.raises(BwmInputError, match=r"x__ood_ground_penetration\.plausible\.npz"):
+        evaluate(None, None, corpus, "ood", EvalCfg())  # before any environment is built
     plausible = plausible_of(case["source"], case["ood"], g1_model.joint_range_rad)
     write_npz(tmp_path / "x__ood_ground_penetration.plausible.npz", plausible, g1_model)
     pos = plausible_body_pos_w(clip_path, g1_model)

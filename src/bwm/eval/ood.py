@@ -229,19 +229,25 @@ def plausible_path(motion_path: Path) -> Path:
     return motion_path.with_name(f"{motion_path.stem}.plausible.npz")
 
 
-def plausible_body_pos_w(motion_path: Path, rm: RobotModel) -> np.ndarray:
-    """Tracked-body positions (F, K, 3) of the plausible reference beside an OOD clip.
+def require_plausible(motion_path: Path) -> Path:
+    """The plausible reference beside the OOD clip at `motion_path`.
 
     Raises:
-        BwmInputError: When the split folder predates plausible references.
+        BwmInputError: When it is not there (a split folder that predates them).
     """
     path = plausible_path(Path(motion_path))
-    if not path.exists():
+    if not path.is_file():
         raise BwmInputError(
             path,
             "no plausible reference beside this OOD clip",
             "rerun `bwm eval build-splits` (it writes one beside every OOD clip)",
         )
+    return path
+
+
+def plausible_body_pos_w(motion_path: Path, rm: RobotModel) -> np.ndarray:
+    """Tracked-body positions (F, K, 3) of the plausible reference beside an OOD clip."""
+    path = require_plausible(motion_path)
     kin = forward_kinematics(rm, read_motion(path, rm.robot.joint_names))
     ids = [kin.body_names.index(b) for b in rm.robot.tracked_bodies]
     return kin.body_pos_w[:, ids]

@@ -26,7 +26,7 @@ from torch import Tensor
 from bwm.eval import criteria as cr
 from bwm.eval import metrics as mt
 from bwm.eval.config import CRITERIA, EvalCfg, success_key
-from bwm.eval.ood import plausible_body_pos_w
+from bwm.eval.ood import plausible_body_pos_w, require_plausible
 from bwm.eval.policy import EvalActor
 from bwm.motion.corpus import Corpus
 from bwm.parallel import process_pool, ray_remote
@@ -302,6 +302,9 @@ def evaluate(
         warnings.warn(f"clips with non-box terrain cannot be evaluated: {left}", stacklevel=2)
     # The environment is built on exactly these clips, so its clip ids are their positions.
     corpus = replace(corpus, clips=playable)
+    if split == "ood":  # refused here, before any worker is started
+        for c in corpus.clips:
+            require_plausible(corpus.path(c.motion))
     by_length = sorted(corpus.clips, key=lambda c: -c.num_frames)
     seeds = range(cfg.push_seeds) if perturb else (None,)
     items = [(c.name, s) for c in by_length for s in seeds]
