@@ -103,8 +103,8 @@ class EvalCfg:
     error exceeds this."""
     heading_error_rad: float = 0.5
     """... or the pelvis's heading (yaw) differs from the reference's by more: 29 degrees, past
-    a walk's yaw sway (0.1-0.2 rad) and far inside the quarter turns the turn clips make, so
-    standing still through a turn fails."""
+    a walk's yaw sway (0.1-0.2 rad) and a small part of the 270- and 360-degree in-place turns, so
+    standing still through a turn fails within its first quarter."""
     displacement_window_s: float = 2.0
     """Window of the displacement term."""
     displacement_error_m: float = 0.5
