@@ -12,7 +12,7 @@ from typing import Literal
 from bwm.cli import eval_setup as es
 from bwm.errors import BwmInputError
 from bwm.eval import leak
-from bwm.eval.config import EvalCfg
+from bwm.eval.config import CRITERIA, EvalCfg
 from bwm.eval.policy import HOLD
 from bwm.eval.report import (
     PAPER_SPLIT_CLIPS,
@@ -97,13 +97,25 @@ def _parse_splits(text: str) -> list[str]:
     return names
 
 
+def _criteria(choice: str) -> tuple[str, ...]:
+    return CRITERIA if choice == "all" else (choice,)
+
+
 def _notes(
-    cfg: EvalCfg, scene: SceneCfg, split_meta: dict, warnings: list[str], empty: list[str]
+    cfg: EvalCfg,
+    scene: SceneCfg,
+    split_meta: dict,
+    warnings: list[str],
+    empty: list[str],
+    criteria: tuple[str, ...] = CRITERIA,
 ) -> list[str]:
-    th = ", ".join(f"{k} {v}" for k, v in cfg.thresholds().items() if not k.startswith("push"))
     kept = split_meta.get("terrain_not_held_out") or []
     lines = [
-        f"Criterion: {th}.",
+        f"Criterion {name}: {', '.join(f'{k} {v}' for k, v in th.items())}."
+        for name, th in cfg.criteria().items()
+        if name in criteria
+    ]
+    lines += [
         f"Physics: profile {scene.profile!r} ({scene.actuation} actuation, "
         f"{1 / scene.timestep_s:.0f} Hz physics, {scene.cone} cones, "
         f"{scene.solver_iterations} solver iterations, floor friction {scene.floor_friction}), "
@@ -145,11 +157,13 @@ def run_eval(
     out: Path,
     physics: str = "eval",
     perturb: bool = False,
+    criteria: tuple[str, ...] = CRITERIA,
 ) -> dict[str, dict[str, list[dict]]]:
     """Evaluate each policy on each split; print Table 3; write per-clip CSV and JSON.
 
     `hold` is always among the rows. With `perturb` the Standard split is also played under
     random pelvis pushes (`cfg.push_seeds` per clip) and the falls are printed per policy.
+    Every clip is judged by every criterion; `criteria` are the SR columns printed.
     """
     # The split folder first: a bad one is refused before any policy or worker is built.
     split_meta = read_meta(split_dir)
@@ -191,15 +205,18 @@ def run_eval(
         for split, rows in marked:
             for row in rows:
                 row["in_training"] = bool(overlap_of and row["clip"] in overlap_of.get(split, {}))
-    notes = _notes(cfg, scene, split_meta, warnings, empty) + leak.overlap_notes(overlaps)
-    print(table3(results, notes, paper_rows=True))
+    notes = _notes(cfg, scene, split_meta, warnings, empty, criteria)
+    notes += leak.overlap_notes(overlaps)
+    print(table3(results, notes, paper_rows=True, criteria=criteria))
     if perturb:
         print(f"\nStandard split under pelvis pushes ({cfg.push_seeds} seeds per clip):")
-        print(perturb_table(pushed))
+        print(perturb_table(pushed, criteria))
     meta = {
         "physics": asdict(scene),
         "simulator": "mujoco",
         "thresholds": cfg.thresholds(),
+        "criteria": cfg.criteria(),
+        "criteria_shown": list(criteria),
         "policies": {
             names[s]: {"spec": s, "trained_in": trained[s], "physics": asdict(envs[s][1])}
             for s in policies
@@ -229,6 +246,7 @@ def eval_cmd(
     physics: Literal["eval", "training"] = "eval",
     perturb: bool = False,
     push_seeds: int = 5,
+    criterion: Literal["all", "bwm", "sonic", "humanoid-gpt"] = "all",
 ) -> int:
     """Score policies on the splits of `bwm eval build-splits`, in MuJoCo on the CPU.
 
@@ -245,9 +263,13 @@ def eval_cmd(
             physics no policy trained in) or "training" (the training simulator's).
         perturb: Also play the Standard split under random pelvis pushes and report falls.
         push_seeds: Push schedules per clip with --perturb.
+        criterion: Whose SR Table 3 prints: bwm's, SONIC's, Humanoid-GPT's, or all three (ours
+            first). Every criterion is computed either way (they are cheap next to the
+            rollouts) and every per-clip row carries all three verdicts.
     """
     cfg = EvalCfg(r_safe=r_safe, workers=workers, backend=backend, push_seeds=push_seeds)
-    run_eval(policies, split_dir, _parse_splits(splits), cfg, out, physics, perturb)
+    split_names = _parse_splits(splits)
+    run_eval(policies, split_dir, split_names, cfg, out, physics, perturb, _criteria(criterion))
     return 0
 
 
