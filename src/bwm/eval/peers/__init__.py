@@ -1,6 +1,6 @@
 """Built-in, external and bwm policies behind one interface (`PeerPolicy`), named by string.
 
-`get_peer(name, num_envs)` with a name of `PEERS` ("hold", "holosoma-wbt",
+`get_peer(name, num_envs)` with a name of `PEERS` ("hold", "stand", "holosoma-wbt",
 "holosoma-wbt-fastsac", "holosoma-loco") or a checkpoint path returns a policy with
 `reset(mask)` and `act(obs, robot, ref) -> (B, 29)` actions in bwm's action space, for
 evaluation rollouts and as a DAgger teacher. `bwm data peers` fetches the external networks.
@@ -44,8 +44,15 @@ def _loco(robot: Robot, num_envs: int) -> PeerPolicy:
     return HolosomaLoco(robot, num_envs)
 
 
+def _stand(robot: Robot, num_envs: int) -> PeerPolicy:
+    from bwm.eval.peers.holosoma_loco import HolosomaStand
+
+    return HolosomaStand(robot, num_envs)
+
+
 PEERS: dict[str, Callable[[Robot, int], PeerPolicy]] = {
     "hold": lambda robot, n: HoldPeer(n),
+    "stand": _stand,
     "holosoma-wbt": _wbt,
     "holosoma-wbt-fastsac": _wbt_fastsac,
     "holosoma-loco": _loco,

@@ -55,7 +55,12 @@ def from_bwm_action(a_bwm: Tensor, peer_scale: Tensor, bwm_scale: Tensor) -> Ten
 
 
 class HoldPeer:
-    """PD on the default pose: action 0 at every step (the do-nothing row of every table)."""
+    """PD on the default pose: action 0 at every step, the "does nothing" row of every table.
+
+    No balance: on flat ground the robot tips over and falls within about 1 s in the
+    evaluation physics (0.66-0.88 s on the sample clips), so its score says what falling
+    scores, not what standing still scores (that is the `stand` peer).
+    """
 
     def __init__(self, num_envs: int, name: str = "hold") -> None:
         """A hold policy for `num_envs` environments."""

@@ -10,6 +10,9 @@ sin_phase (2). The gait phase of the two feet starts at (0, pi) and advances by 
 step (1 s period) before each observation; while the command is below 0.01 (m/s, rad/s) both
 phases sit at pi, and they restart at (0, pi) when the command resumes. PD target
 q* = default + 0.25 * clip(a, -100, 100) for every joint.
+
+`HolosomaStand` is the same walker with its command held at zero: its standing mode (phases
+pinned at pi), a balanced stand on the spot whatever the clip does, the stand-still baseline.
 """
 
 from __future__ import annotations
@@ -104,6 +107,10 @@ class HolosomaLoco:
         """Restart the gait clock of the environments in `mask` (B,) at their next call."""
         self._pending |= mask.cpu()
 
+    def command(self, ref: TrackState) -> tuple[Tensor, Tensor]:
+        """The command: (vx, vy) in the heading frame (B, 2) and the yaw rate (B, 1)."""
+        return velocity_command(ref)
+
     def observation(self, obs: Observation, robot: TrackState, ref: TrackState) -> Tensor:
         """The walker's 100-d input (B, 100).
 
@@ -113,7 +120,7 @@ class HolosomaLoco:
         self._pending[:] = False
         self._phase = torch.where(start[:, None], torch.tensor([0.0, math.pi]), self._phase)
         self._standing = self._standing & ~start
-        lin, yaw_rate = (t.cpu() for t in velocity_command(ref))
+        lin, yaw_rate = (t.cpu() for t in self.command(ref))
         moving = (lin.norm(dim=-1) >= STAND_BELOW) | (yaw_rate[:, 0].abs() >= STAND_BELOW)
         self._phase, self._standing = advance_phase(self._phase, self._standing, moving, self.dt_s)
         prev = from_bwm_action(obs.prev_action.cpu(), self.peer_scale, self.bwm_scale)
@@ -139,3 +146,20 @@ class HolosomaLoco:
         (raw,) = self.net.run(["action"], {"actor_obs": self.observation(obs, robot, ref).numpy()})
         a = torch.from_numpy(raw)[:, self.ours_from_theirs]
         return to_bwm_action(a, self.peer_scale, self.bwm_scale).to(obs.prev_action.device)
+
+
+class HolosomaStand(HolosomaLoco):
+    """holosoma's walker commanded to stand (zero velocity): it balances on the spot."""
+
+    def __init__(self, robot: Robot, num_envs: int, path: Path | None = None) -> None:
+        """Open the walker's network (default: the cached `ppo_g1_29dof.onnx`).
+
+        Raises:
+            BwmInputError: When the network is not in the cache (`bwm data peers`).
+        """
+        super().__init__(robot, num_envs, path, name="stand")
+
+    def command(self, ref: TrackState) -> tuple[Tensor, Tensor]:
+        """Zero (B, 2) and (B, 1): below the standing threshold, so the phases stay pinned."""
+        n = ref.body_lin_vel_w.shape[0]
+        return torch.zeros(n, 2), torch.zeros(n, 1)
