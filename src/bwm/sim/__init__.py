@@ -33,7 +33,7 @@ def make_sim(
         scene: An already compiled `bwm.sim.scene.SceneModel` (then `scene_cfg` is unused).
 
     Raises:
-        ValueError: On an unknown backend, or torque actuation on warp.
+        ValueError: On an unknown backend, or torque actuation or an action latency on warp.
     """
     from bwm.sim.scene import SceneCfg, SceneModel
 
@@ -47,6 +47,12 @@ def make_sim(
             raise ValueError(
                 f"the warp backend runs position actuators only; physics profile "
                 f"{scene.cfg.profile!r} asks for {scene.cfg.actuation!r} actuation: use "
+                "backend 'mujoco' (evaluation does) or the training profile"
+            )
+        if scene.cfg.action_latency_s:
+            raise ValueError(
+                f"the warp backend has no action latency; physics profile "
+                f"{scene.cfg.profile!r} asks for {scene.cfg.action_latency_s} s: use "
                 "backend 'mujoco' (evaluation does) or the training profile"
             )
         from bwm.sim.warp_backend import WarpSim

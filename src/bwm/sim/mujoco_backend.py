@@ -10,7 +10,10 @@ model copy, which is what per-environment friction, mass and box sizes need.
 
 With the torque actuation of `SceneCfg` the PD law runs here, explicitly, before every
 physics step (tau = clip(kp (q* - q) - kd qdot, +-effort)), so the control loop closes at the
-physics rate as on the robot's motor drivers.
+physics rate as on the robot's motor drivers. With an action latency of k physics steps
+(`SceneCfg.action_latency_s`) the first k substeps of a control step still apply the previous
+target; the first step after `set_state` (a teleport, an episode start) has no previous target
+and applies its own at once.
 
 After the substeps each worker runs `mj_kinematics`, `mj_comPos` and `mj_comVel` so body poses
 and velocities describe the state the policy sees (cheap next to a step: no collision, no
@@ -94,6 +97,9 @@ class MujocoSim(StateViews):
         }
         self._tensors = {k: torch.from_numpy(v) for k, v in self._buf.items()}
         self._ctrl = np.zeros((num_envs, m.nu))
+        self._held = np.zeros((num_envs, m.nu))
+        self._fresh = np.ones(num_envs, dtype=bool)
+        self._delay = scene.cfg.latency_steps
         self._act = scene.actuator_ids
         self._torque = scene.cfg.actuation == "torque"
         r = scene.robot
@@ -131,14 +137,21 @@ class MujocoSim(StateViews):
             d.ctrl[self._act] = np.clip(tau, -self._effort, self._effort)
             mujoco.mj_step(m, d)
 
+    def _hold_steps(self, m: mujoco.MjModel, d: mujoco.MjData, target: np.ndarray, n: int) -> None:
+        """`n` physics steps towards PD target `target` (J,) with the scene's actuation."""
+        if self._torque:
+            self._pd_steps(m, d, target, n)
+        else:
+            d.ctrl[self._act] = target
+            mujoco.mj_step(m, d, n)
+
     def _run_chunk(self, envs: range, nstep: int) -> None:
+        k = self._delay
         for i in envs:
             m, d = self.models[i], self.datas[i]
-            if self._torque:
-                self._pd_steps(m, d, self._ctrl[i], nstep)
-            else:
-                d.ctrl[self._act] = self._ctrl[i]
-                mujoco.mj_step(m, d, nstep)
+            if k:
+                self._hold_steps(m, d, self._held[i], k)
+            self._hold_steps(m, d, self._ctrl[i], nstep - k)
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             mujoco.mj_comVel(m, d)
@@ -149,7 +162,13 @@ class MujocoSim(StateViews):
 
         With torque actuation `ctrl` holds torques, so the targets are kept apart.
         """
-        self._ctrl[:] = pd_targets.detach().to("cpu", torch.float64).numpy()
+        if self._delay:
+            self._held[:] = self._ctrl
+            self._ctrl[:] = pd_targets.detach().to("cpu", torch.float64).numpy()
+            self._held[self._fresh] = self._ctrl[self._fresh]
+            self._fresh[:] = False
+        else:
+            self._ctrl[:] = pd_targets.detach().to("cpu", torch.float64).numpy()
         nstep = self.info.decimation
         if self._pool is None:
             self._run_chunk(range(self.num_envs), nstep)
@@ -172,6 +191,7 @@ class MujocoSim(StateViews):
             d.time = 0.0
             mujoco.mj_forward(m, d)
             self._copy_out(i)
+            self._fresh[i] = True
 
     def may_write(self, mask: torch.Tensor) -> bool:
         """Whether `mask` selects any env, read on the host (as every masked write does here)."""
@@ -251,7 +271,8 @@ class MujocoSim(StateViews):
         Per environment: MuJoCo's integration state (time, qpos, qvel, act, ctrl, applied
         forces, mocap poses, warmstart), the box slots' sizes (resized per episode), and the
         exposed arrays as the last step left them (they are not recomputed on load: the sensors
-        were read inside that step).
+        were read inside that step), the last PD target and, for the action latency, whether a
+        teleport came after it.
         """
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
         m0 = self.models[0]
@@ -262,6 +283,7 @@ class MujocoSim(StateViews):
         return {
             "integration_state": states,
             "ctrl": self._ctrl.copy(),
+            "fresh": self._fresh.copy(),
             **{f"buf/{k}": v.copy() for k, v in self._buf.items()},
             **{
                 f"model/{name}": np.stack([getattr(m, name)[rows] for m in self.models])
@@ -285,6 +307,7 @@ class MujocoSim(StateViews):
         for i, (m, d) in enumerate(zip(self.models, self.datas, strict=True)):
             mujoco.mj_setState(m, d, states[i], spec)
         self._ctrl[:] = state["ctrl"]
+        self._fresh[:] = state.get("fresh", True)  # saved before latency existed: no latency
         for k, v in self._buf.items():
             v[:] = state[f"buf/{k}"]
 

@@ -49,7 +49,21 @@ class SceneCfg:
     njmax: int = 512
     """Constraint rows per world on the warp backend (4 per pyramidal contact plus limits)."""
     floor_friction: float = 1.0
-    """Floor and box sliding friction; robot geoms have priority so their friction is used."""
+    """Sliding friction of the floor and the boxes (the ground); a robot-ground contact uses
+    it only where `contact_friction` is "ground"."""
+    contact_friction: Literal["robot", "ground"] = "robot"
+    """Whose friction a robot-ground contact uses. MuJoCo takes the larger of two geoms'
+    frictions unless their contact priorities differ, then the higher-priority geom's. "robot":
+    the robot's geoms take priority, so the per-environment randomization of the robot's
+    friction (paper Table 2) is the contact's; "ground": the floor and boxes take priority, so
+    every robot-ground contact slides at `floor_friction`. Only friction differs between the
+    two: condim, solref and solimp are MuJoCo's defaults on the robot and the ground alike
+    (the robot's solref written by `restitution_as_damping` reaches a contact only with
+    "robot")."""
+    action_latency_s: float = 0.0
+    """Time from a control step's start (the state its observation reads) to the motors'
+    use of the PD target computed from it; until then the previous target holds. A whole
+    number of physics steps, shorter than the control period (MuJoCo C backend only)."""
     actuation: Literal["position", "torque"] = "position"
     """"position": MuJoCo position actuators (PD inside the solver, damping implicit);
     "torque": motor actuators fed tau = clip(kp (q* - q) - kd qdot, +-effort) computed
@@ -67,11 +81,26 @@ class SceneCfg:
             "elliptic",
         ):
             raise ValueError(f"bad actuation or cone in scene config: {self}")
+        if self.floor_friction <= 0 or self.contact_friction not in ("robot", "ground"):
+            raise ValueError(
+                f"floor_friction must be > 0 and contact_friction 'robot' or 'ground': {self}"
+            )
+        steps = self.action_latency_s / self.timestep_s
+        if not 0.0 <= self.action_latency_s < self.control_dt_s or abs(steps - round(steps)) > 1e-6:
+            raise ValueError(
+                f"action_latency_s must be a whole number of {self.timestep_s} s physics steps "
+                f"in [0, {self.control_dt_s}) s (the control period), got {self.action_latency_s}"
+            )
 
     @property
     def control_dt_s(self) -> float:
         """Control period in seconds."""
         return self.timestep_s * self.decimation
+
+    @property
+    def latency_steps(self) -> int:
+        """Physics steps of each control step that still apply the previous PD target."""
+        return round(self.action_latency_s / self.timestep_s)
 
 
 def training_physics() -> SceneCfg:
@@ -93,6 +122,8 @@ def eval_physics() -> SceneCfg:
         solver_iterations=50,
         ls_iterations=50,
         floor_friction=0.7,
+        contact_friction="ground",
+        action_latency_s=0.005,
         actuation="torque",
         cone="elliptic",
         profile="eval",
@@ -162,17 +193,19 @@ def build_scene_spec(robot: Robot, cfg: SceneCfg) -> mujoco.MjSpec:
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.option.iterations = cfg.solver_iterations
     spec.option.ls_iterations = cfg.ls_iterations
-    # Robot geoms take precedence in contact parameters, so per-env friction and restitution
-    # randomization of the robot is what the contact uses (MuJoCo otherwise takes the max).
+    # The side with the higher priority gives a robot-ground contact its parameters (MuJoCo
+    # otherwise takes the larger friction): `cfg.contact_friction` says which side that is.
+    robot_priority, ground_priority = (1, 0) if cfg.contact_friction == "robot" else (1, 2)
     for geom in spec.geoms:
         if geom.contype or geom.conaffinity:
-            geom.priority = 1
+            geom.priority = robot_priority
     world = spec.worldbody
     world.add_geom(
         name="floor",
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         size=[0.0, 0.0, 0.05],
         friction=[cfg.floor_friction, 0.005, 0.0001],
+        priority=ground_priority,
     )
     for k in range(cfg.num_box_slots):
         body = world.add_body(name=f"box_slot_{k}", mocap=True, pos=[0.0, 0.0, PARK_Z_M])
@@ -181,6 +214,7 @@ def build_scene_spec(robot: Robot, cfg: SceneCfg) -> mujoco.MjSpec:
             type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[PARK_HALF_EXTENT_M] * 3,
             friction=[cfg.floor_friction, 0.005, 0.0001],
+            priority=ground_priority,
             rgba=[0.6, 0.5, 0.4, 1.0],
         )
     spec.add_sensor(
