@@ -113,8 +113,17 @@ def eval_physics() -> SceneCfg:
 
     Explicit PD torques at 1 kHz (the motor drivers close the loop at that rate, and the
     sim-to-sim bridges of holosoma and BeyondMimic do the same) instead of position actuators
-    at 200 Hz, elliptic friction cones, a converged solver and a floor 30 % less grippy.
+    at 200 Hz, elliptic friction cones, a converged solver, and a floor whose friction 0.7 is
+    every robot-floor contact's (the ground takes contact priority; training's contacts use the
+    robot's randomized friction, nominally 1.0).
     The control rate stays 50 Hz (20 physics steps per control step).
+
+    A 5 ms action latency: each PD target reaches the motors 5 ms after the state its
+    observation read (a quarter of the control period), as on the robot, where the state comes
+    from the low-level board, the policy runs and the command goes back, each over the network,
+    before the drivers apply it. Training applies every target at once and randomizes no delay
+    (paper Table 2 has none), so no policy here has seen one. The profile evaluation used
+    before both is `replace(eval_physics(), contact_friction="robot", action_latency_s=0.0)`.
     """
     return SceneCfg(
         timestep_s=0.001,
