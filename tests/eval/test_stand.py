@@ -7,14 +7,19 @@ Skipped when the networks or the sample clips are absent.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import numpy as np
 import pytest
 import torch
+from tests.eval.peer_nets import loco_stand_in
+from tests.eval.test_peers import observation, track_state
 
 from bwm.cli.eval_setup import policy_env_factory
 from bwm.errors import BwmInputError
 from bwm.eval.peers import PEERS, get_peer
+from bwm.eval.peers.holosoma_loco import HolosomaLoco, HolosomaStand
 from bwm.tmath import mat_down
 
 WALK = "walk_forward_loop_002__A022"
@@ -65,6 +70,28 @@ def play(name: str, profile: str, motion, seconds: float) -> dict[str, float]:
 
 def test_stand_is_a_registered_peer():
     assert "stand" in PEERS and "hold" in PEERS
+
+
+def test_stand_is_the_walker_told_to_stand_whatever_the_reference_does(g1, tmp_path):
+    """Zero command and phases pinned at pi, as the walker on a still reference."""
+    path = loco_stand_in(tmp_path / "loco.onnx", list(g1.joint_names), np.ones(g1.num_joints))
+    stand, walker = HolosomaStand(g1, 2, path), HolosomaLoco(g1, 2, path)
+    assert stand.name == "stand"
+    robot, moving = track_state(g1, 2, 0), track_state(g1, 2, 1)
+    still = dataclasses.replace(
+        moving,
+        body_lin_vel_w=torch.zeros_like(moving.body_lin_vel_w),
+        body_ang_vel_w=torch.zeros_like(moving.body_ang_vel_w),
+    )
+    for step in range(3):
+        x = stand.observation(observation(2, start=step == 0), robot, moving)
+        torch.testing.assert_close(
+            x, walker.observation(observation(2, start=step == 0), robot, still)
+        )
+        torch.testing.assert_close(x[:, 32:35], torch.zeros(2, 3))  # yaw rate, vx, vy
+        torch.testing.assert_close(x[:, 35:37], torch.full((2, 2), -1.0))  # cos(pi)
+        torch.testing.assert_close(x[:, 98:100], torch.zeros(2, 2), atol=1e-6, rtol=0)  # sin
+    assert stand.act(observation(2), robot, moving).shape == (2, g1.num_joints)
 
 
 @pytest.mark.slow
