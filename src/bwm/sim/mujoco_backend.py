@@ -307,7 +307,7 @@ class MujocoSim(StateViews):
         for i, (m, d) in enumerate(zip(self.models, self.datas, strict=True)):
             mujoco.mj_setState(m, d, states[i], spec)
         self._ctrl[:] = state["ctrl"]
-        self._fresh[:] = state.get("fresh", True)  # saved before latency existed: no latency
+        self._fresh[:] = state.get("fresh", True)  # older states lack it: the next target at once
         for k, v in self._buf.items():
             v[:] = state[f"buf/{k}"]
 

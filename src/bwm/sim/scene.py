@@ -122,8 +122,9 @@ def eval_physics() -> SceneCfg:
     observation read (a quarter of the control period), as on the robot, where the state comes
     from the low-level board, the policy runs and the command goes back, each over the network,
     before the drivers apply it. Training applies every target at once and randomizes no delay
-    (paper Table 2 has none), so no policy here has seen one. The profile evaluation used
-    before both is `replace(eval_physics(), contact_friction="robot", action_latency_s=0.0)`.
+    (paper Table 2's randomization has none), so no policy here has seen one. The profile
+    evaluation used before both is
+    `replace(eval_physics(), contact_friction="robot", action_latency_s=0.0)`.
     """
     return SceneCfg(
         timestep_s=0.001,
