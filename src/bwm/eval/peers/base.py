@@ -58,7 +58,7 @@ class HoldPeer:
     """PD on the default pose: action 0 at every step, the "does nothing" row of every table.
 
     No balance: on flat ground the robot tips over and falls within about 1 s in the
-    evaluation physics (0.66-0.88 s on the sample clips), so its score says what falling
+    evaluation physics (0.70-0.90 s on four sample clips), so its score says what falling
     scores, not what standing still scores (that is the `stand` peer).
     """
 
