@@ -169,7 +169,7 @@ def demo(
     print(f"trained checkpoints (a pipeline check, not evaluated): {trained}")
     print("\n== 4. evaluate: the four splits in MuJoCo, evaluation physics (Table 3)")
     fetch_peers(root)
-    policies = ["hold", "holosoma-wbt", "pretrained"]
+    policies = ["hold", "stand", "holosoma-wbt", "pretrained"]
     run_eval(policies, split_dir, list(SPLITS), EvalCfg(), out / "eval")
     print("\n== 5. watch: the pretrained tracker on a held-out clip")
     _watch(split_dir, out / "video")

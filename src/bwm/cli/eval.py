@@ -118,8 +118,13 @@ def _notes(
     lines += [
         f"Physics: profile {scene.profile!r} ({scene.actuation} actuation, "
         f"{1 / scene.timestep_s:.0f} Hz physics, {scene.cone} cones, "
-        f"{scene.solver_iterations} solver iterations, floor friction {scene.floor_friction}), "
-        "MuJoCo C.",
+        f"{scene.solver_iterations} solver iterations, contacts use the "
+        + (
+            f"floor's friction {scene.floor_friction}"
+            if scene.contact_friction == "ground"
+            else "robot's friction"
+        )
+        + f", action latency {1000 * scene.action_latency_s:g} ms), MuJoCo C.",
     ]
     if kept:
         lines.append(f"Terrain labels not held out (one clip each, kept for training): {kept}.")
@@ -259,8 +264,9 @@ def eval_cmd(
         workers: Processes (or Ray tasks).
         out: Folder for the per-clip CSV and JSON and the run record `eval.json`.
         backend: A local process pool, or Ray (`RAY_ADDRESS` names a cluster).
-        physics: "eval" (explicit PD torques at 1 kHz, elliptic cones, other friction: a
-            physics no policy trained in) or "training" (the training simulator's).
+        physics: "eval" (explicit PD torques at 1 kHz, elliptic cones, the floor's friction
+            0.7 on every contact, a 5 ms action latency: a physics no policy trained in) or
+            "training" (the training simulator's).
         perturb: Also play the Standard split under random pelvis pushes and report falls.
         push_seeds: Push schedules per clip with --perturb.
         criterion: Whose SR Table 3 prints: bwm's, SONIC's, Humanoid-GPT's, or all three (ours
