@@ -113,7 +113,8 @@ def table3(
         for name, per_split in PAPER_TABLE3.items():
             row = [f"{name} {PAPER_MARK}"]
             for s in splits:
-                row += [per_split[s].get(key, math.nan) for key, _ in columns[s]]
+                # The paper reports one SR per split, under its own criterion: "-" elsewhere.
+                row += [per_split[s].get(key, "-") for key, _ in columns[s]]
             rows.append(row)
     note = (
         "MPKPE (about each side's root; on OOD about the plausible reference), RootPos in mm, "
