@@ -2,17 +2,21 @@
 
 1. motion: fetch and import the 21 real G1 clips, with their validation findings;
 2. terrain: annotate every clip (paper 3.3), write a picture per clip, check the crawl clip's
-   boxes against its ramp mesh; add procedural step, seat and stair clips with known terrain;
+   boxes against its ramp mesh; retarget the real human captures (two OMOMO takes, two box
+   climbs with their boxes); add procedural step, seat and stair clips with known terrain;
 3. train: a few PPO iterations of the BWM and of the MLP baseline (checkpoints kept);
-4. evaluate: the four splits in MuJoCo's evaluation physics, a Table 3 for `hold` and both
-   checkpoints, and the R_safe sweep plot of Figure 6.
+4. evaluate: the four splits in MuJoCo's evaluation physics, a Table 3 for the `hold` and
+   `stand` baselines, the teacher and the shipped `pretrained` under three criteria, then a
+   live replay and the R_safe sweep plot of Figure 6.
 
 A demo shows the plumbing end to end in minutes; a few iterations do not make a tracker, so
-its Table 3 numbers are those of barely trained policies (see benchmarks/learn_check.py).
+the demo's own checkpoints are a pipeline check and are not evaluated (training that learns:
+benchmarks/learn_check.py); Table 3 scores the shipped tracker and the baselines.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -145,13 +149,18 @@ def demo(
     from bwm.eval.splits import SPLITS, SplitCfg, build_splits, read_meta
 
     out = out.resolve()
-    print("== 1. motion: the real G1 sample clips")
+    start = time.perf_counter()
+
+    def stage(title: str) -> None:
+        print(f"\n== {title}  [{time.perf_counter() - start:.0f} s]")
+
+    stage("1. motion: the real G1 sample clips")
     samples = fetch_samples(root)
     print(corpus_table(samples))
-    print(f"\n== 2. terrain: annotating every clip (pictures in {out / 'terrain'})")
+    stage(f"2. terrain: annotating every clip (pictures in {out / 'terrain'})")
     text, annotated = annotate_samples(samples, out / "terrain")
     print(text)
-    print("\n== 2b. real human captures retargeted to the G1 (OMOMO, box climbs)")
+    stage("2b. real human captures retargeted to the G1 (OMOMO, box climbs)")
     humans = _humans(out, root)
     print(corpus_table(replace(annotated, clips=tuple(humans))))
     corpus = replace(annotated.absolute(), clips=annotated.absolute().clips + tuple(humans))
@@ -163,18 +172,19 @@ def demo(
     split_dir = out / "splits"
     build_splits(replace(corpus, root=manifest.parent), split_dir, SplitCfg(seed=0))
     print_split_sizes(read_meta(split_dir))
-    print(f"\n== 3. train: {iterations} iterations each on the training split, CPU")
+    stage(f"3. train: {iterations} iterations each on the training split, CPU")
     ckpts = _train(split_dir / "train" / "manifest.json", out, iterations, num_envs)
     trained = ", ".join(map(str, ckpts.values()))
     print(f"trained checkpoints (a pipeline check, not evaluated): {trained}")
-    print("\n== 4. evaluate: the four splits in MuJoCo, evaluation physics (Table 3)")
+    stage("4. evaluate: the four splits in MuJoCo, evaluation physics (Table 3)")
     fetch_peers(root)
     policies = ["hold", "stand", "holosoma-wbt", "pretrained"]
     run_eval(policies, split_dir, list(SPLITS), EvalCfg(), out / "eval")
-    print("\n== 5. watch: the pretrained tracker on a held-out clip")
+    stage("5. watch: the pretrained tracker on a held-out clip")
     _watch(split_dir, out / "video")
-    print("\n== 6. the safety radius (Figure 6)")
+    stage("6. the safety radius (Figure 6)")
     sweep_cmd(Path("pretrained"), split_dir=split_dir, radii="1,3,inf", out=out / "sweep")
+    stage("done")
     return 0
 
 
