@@ -47,6 +47,12 @@ register_command(
 register_command("sweep", "bwm.cli.eval", "sweep_cmd", "Sweep the safety radius (Figure 6).")
 register_command("play", "bwm.cli.play", "play", "Run the policy live at 50 Hz on a motion file.")
 register_command("serve", "bwm.cli.play", "serve", "Drive the policy from a WebSocket stream.")
+register_command(
+    "deploy", "bwm.cli.deploy", "deploy", "Run the policy on a G1 over Unitree SDK2 DDS."
+)
+register_command(
+    "sim-bridge", "bwm.cli.deploy", "sim_bridge", "Simulate a G1 on the Unitree SDK2 DDS topics."
+)
 register_command("motion import", "bwm.cli.motion", "import_", "Import motion files into a corpus.")
 register_command(
     "motion augment", "bwm.cli.motion", "augment", "Add mirrored and time-scaled clips to a corpus."

@@ -83,33 +83,43 @@ def _pin(cpu: int | None, rt_priority: int | None) -> None:
 
 
 def _setup(checkpoint: Path, live: LiveOptions):
-    import torch
-
-    from bwm.controller import Controller
-    from bwm.deploy.checkpoint import load_bwm
-    from bwm.deploy.loop import LoopCfg
     from bwm.deploy.plant import SimPlant
 
     _check_cpu(live.cpu)
     # The scene the policy trained in (its control period, friction, box slots), not defaults.
     plant = SimPlant.trained(checkpoint, live.robot)
+    return load_controller(checkpoint, live, plant.robot, plant.control_dt_s), plant
+
+
+def load_controller(checkpoint: Path, live: LiveOptions, robot, control_dt_s: float):
+    """The step `live` asks for (torch or ONNX), for a policy trained at `control_dt_s`.
+
+    Raises:
+        BwmInputError: The policy steps at another rate than the live loop.
+    """
+    import torch
+
+    from bwm.controller import Controller
+    from bwm.deploy.checkpoint import load_bwm
+    from bwm.deploy.loop import LoopCfg
+
     loop_hz = LoopCfg().control_hz
-    if abs(plant.control_dt_s * loop_hz - 1.0) > 1e-9:
+    if abs(control_dt_s * loop_hz - 1.0) > 1e-9:
         raise BwmInputError(
             checkpoint,
-            f"its policy steps at {1 / plant.control_dt_s:g} Hz, the live loop at {loop_hz:g} Hz",
+            f"its policy steps at {1 / control_dt_s:g} Hz, the live loop at {loop_hz:g} Hz",
             "play a checkpoint trained at the loop's control rate",
         )
     # One core for the whole loop: intra-op threads only add scheduling jitter at batch 1.
     torch.set_num_threads(live.threads)
     model = load_bwm(checkpoint)
     if live.runtime == "onnx":
-        return _onnx_controller(checkpoint, model, live, plant.robot), plant
+        return _onnx_controller(checkpoint, model, live, robot)
     controller = Controller(model, live.r_safe, compile=live.compile)
     if live.compile:
         print("compiling the step (20-45 s the first time, cached after)", flush=True)
         controller.warm_up()
-    return controller, plant
+    return controller
 
 
 def _onnx_controller(checkpoint: Path, model, live: LiveOptions, robot):

@@ -65,26 +65,59 @@ def _layout(spec: Spec, c_struct: bool) -> tuple[dict[str, tuple[np.dtype, list[
 
 
 class _Layout:
-    """Gather/scatter indices of every field in one byte layout."""
+    """Every field of one byte layout as strided views of one buffer (runs of equal spacing).
+
+    Packing writes into the views and unpacking copies into the buffer first, so neither builds
+    an index per call; one layout serves one thread.
+    """
 
     def __init__(self, spec: Spec, c_struct: bool) -> None:
         fields, self.size = _layout(spec, c_struct)
-        self.fields: dict[str, tuple[np.dtype, np.ndarray, tuple[int, ...]]] = {}
+        self.buf = np.zeros(self.size, np.uint8)
+        self.fields: list[tuple[str, np.dtype, tuple[int, ...], int, list]] = []
         for key, (dt, offsets, count) in fields.items():
-            n = len(offsets)
-            shape = () if n == 1 else ((n,) if count == 1 or n == count else (n // count, count))
-            idx = (np.asarray(offsets)[:, None] + np.arange(dt.itemsize)).ravel()
-            self.fields[key] = (dt, idx, shape)
+            n = len(offsets) // count
+            shape = (n, count) if n > 1 and count > 1 else ((n * count,) if n * count > 1 else ())
+            views = [
+                (i0, i0 + k, self._view(dt, count, k, base, stride))
+                for i0, k, base, stride in _runs(offsets[::count])
+            ]
+            self.fields.append((key, dt, shape, count, views))
 
-    def pack(self, msg: Message, out: np.ndarray) -> None:
-        for key, (dt, idx, shape) in self.fields.items():
-            value = np.ascontiguousarray(np.broadcast_to(msg[key], shape), dtype=dt)
-            out[idx] = value.view(np.uint8).ravel()
+    def _view(self, dt: np.dtype, count: int, n: int, base: int, stride: int) -> np.ndarray:
+        strides = (stride, dt.itemsize)
+        return np.ndarray((n, count), dt, buffer=self.buf, offset=base, strides=strides)
 
-    def unpack(self, raw: np.ndarray) -> Message:
-        return {
-            key: raw[idx].view(dt).reshape(shape) for key, (dt, idx, shape) in self.fields.items()
-        }
+    def pack(self, msg: Message) -> np.ndarray:
+        """The buffer holding `msg` (valid until the next call)."""
+        self.buf[:] = 0
+        for key, dt, _, count, views in self.fields:
+            value = np.asarray(msg[key], dtype=dt).reshape(-1, count)
+            for i0, i1, view in views:
+                view[...] = value[i0:i1]
+        return self.buf
+
+    def unpack(self, raw) -> Message:
+        """The fields of `raw` (bytes-like of at least `size` bytes), as arrays of their own."""
+        self.buf[:] = np.frombuffer(raw, np.uint8, self.size)
+        msg = {}
+        for key, _, shape, _, views in self.fields:
+            value = views[0][2] if len(views) == 1 else np.concatenate([v for _, _, v in views])
+            msg[key] = value.reshape(shape).copy()
+        return msg
+
+
+def _runs(bases: list[int]) -> list[tuple[int, int, int, int]]:
+    """(first element, elements, first offset, stride): `bases` cut into equally spaced runs."""
+    runs, i = [], 0
+    while i < len(bases):
+        stride = bases[i + 1] - bases[i] if i + 1 < len(bases) else 0
+        j = i + 1
+        while j < len(bases) and bases[j] - bases[j - 1] == stride:
+            j += 1
+        runs.append((i, j - i, bases[i], stride))
+        i = j
+    return runs
 
 
 def crc32_words(words: np.ndarray) -> int:
@@ -95,7 +128,10 @@ def crc32_words(words: np.ndarray) -> int:
 
 
 class Codec:
-    """Serialize, parse and checksum one message type (`LOW_CMD`, `LOW_STATE`, `IMU_STATE`)."""
+    """Serialize, parse and checksum one message type (`LOW_CMD`, `LOW_STATE`, `IMU_STATE`).
+
+    It works in buffers of its own: one codec per thread.
+    """
 
     def __init__(self, spec: Spec, has_crc: bool) -> None:
         """Precompute both layouts of `spec`; `has_crc`: its last field is the CRC."""
@@ -108,14 +144,12 @@ class Codec:
         """Bytes of the C struct (Unitree's `sizeof`)."""
 
     def zeros(self) -> Message:
-        """A message with every field zero."""
-        return self._wire.unpack(np.zeros(self._wire.size, np.uint8))
+        """A message with every field zero (arrays of its own)."""
+        return self._wire.unpack(bytes(self._wire.size))
 
     def crc(self, msg: Message) -> int:
         """The CRC over the C struct of `msg`, all words but the last."""
-        buf = np.zeros(self.c_size, np.uint8)
-        self._c.pack(msg, buf)
-        return crc32_words(buf.view("<u4")[:-1])
+        return crc32_words(self._c.pack(msg).view("<u4")[:-1])
 
     def with_crc(self, msg: Message) -> Message:
         """`msg` with its `crc` field set (in place; returned for chaining)."""
@@ -128,9 +162,8 @@ class Codec:
 
     def encode(self, msg: Message) -> bytes:
         """The serialized sample of `msg` (what `DataWriter.write` would send)."""
-        buf = np.zeros(self.wire_size - len(CDR_HEADER_LE), np.uint8)
-        self._wire.pack(msg, buf)
-        return CDR_HEADER_LE + buf.tobytes()
+        padding = b"\0" * (self.wire_size - len(CDR_HEADER_LE) - self._wire.size)
+        return CDR_HEADER_LE + self._wire.pack(msg).tobytes() + padding
 
     def decode(self, data: bytes) -> Message:
         """Parse a serialized sample.
@@ -140,8 +173,7 @@ class Codec:
         """
         if len(data) < len(CDR_HEADER_LE) + self._wire.size or data[:2] not in _ACCEPTED_HEADERS:
             raise CodecError(f"not a little-endian sample of {self._wire.size} bytes")
-        raw = np.frombuffer(data, np.uint8, self._wire.size, len(CDR_HEADER_LE))
-        return self._wire.unpack(raw)
+        return self._wire.unpack(memoryview(data)[len(CDR_HEADER_LE) :])
 
 
 def low_cmd_codec() -> Codec:
