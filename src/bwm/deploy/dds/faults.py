@@ -2,7 +2,7 @@
 
 `FaultCfg.kind`, from `after_s` seconds after the first command on:
   drop     publish each state with probability 1 - `drop_share`;
-  delay    publish each state `delay_ms` late (a queue);
+  delay    publish each state later and later (a queue), up to `delay_ms`;
   freeze   publish the same state again and again (same tick, same values);
   corrupt  put NaN into joint 3's position (the CRC stays valid);
   crc      publish states whose CRC is wrong;
@@ -49,6 +49,7 @@ class FaultInjector:
         self._rng = np.random.default_rng(cfg.seed)
         self._queue: collections.deque[tuple[float, bytes]] = collections.deque()
         self._frozen: bytes | None = None
+        self._onset_s: float | None = None
         self.injected = 0
 
     def active(self, since_start_s: float | None) -> bool:
@@ -73,7 +74,12 @@ class FaultInjector:
         if kind == "drop":
             return [] if self._rng.random() < self.cfg.drop_share else [data]
         if kind == "delay":
-            self._queue.append((now_s + self.cfg.delay_ms * 1e-3, data))
+            if self._onset_s is None:
+                self._onset_s = now_s
+            # The delay grows at half the clock's rate up to `delay_ms`, so states keep coming
+            # (no gap) while they grow old, as behind a filling network buffer.
+            late_s = min(self.cfg.delay_ms * 1e-3, 0.5 * (now_s - self._onset_s))
+            self._queue.append((now_s + late_s, data))
             out = []
             while self._queue and self._queue[0][0] <= now_s:
                 out.append(self._queue.popleft()[1])
