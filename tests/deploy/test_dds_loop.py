@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from tests.conftest import standing_motion
-from tests.deploy.dds_fixtures import bridge_thread, dds_plant, fresh_domain
+from tests.deploy.dds_fixtures import bridge_thread, dds_plant, fresh_domain, wait_for
 
 from bwm.controller import Controller
 from bwm.deploy.loop import LiveLoop, LoopCfg
@@ -48,6 +48,7 @@ def test_loop_drives_the_bridge_at_the_robots_rate(g1, scene, small_model, one_t
             loop.close()
         finally:
             plant.close()
+        wait_for(lambda: bridge.stats.commands >= plant.commands_sent, 2.0)  # the last in flight
         stats = dataclasses.replace(bridge.stats)
     sim.close()
     assert plant.fault is None, plant.fault

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from pathlib import Path
@@ -160,6 +161,7 @@ def deploy(
     csv_fps: float = 30.0,
     keyboard: bool = True,
     report_json: Path | None = None,
+    fast_exit: bool = True,
 ) -> int:
     """Run the policy on a G1 (or `bwm sim-bridge`) over DDS at 50 Hz (docs/deploy.md).
 
@@ -177,6 +179,8 @@ def deploy(
         csv_fps: Frame rate of a .csv motion.
         keyboard: Read stdin: `stop` + Enter is the emergency stop, a number sets R_safe.
         report_json: Also write the run's figures here (latency, counts, the fault).
+        fast_exit: End the process as soon as the damping command is out and the report
+            written, without the interpreter's teardown of torch and DDS (about 1 s).
     """
     from bwm.cli.play import _ModeAnnouncer, _pin, load_controller
     from bwm.deploy.dds.plant import DdsPlant
@@ -231,8 +235,12 @@ def deploy(
         node.close()
     if fault is not None:
         print(f"bwm deploy: damping: {fault}", file=sys.stderr, flush=True)
-        return 1
-    return 0
+    rc = 0 if fault is None else 1
+    if fast_exit:  # the robot has its damping command and the report is out: nothing is left
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
 
 
 def _print_dds(plant, fault: str | None, path: Path | None, loop) -> None:
@@ -240,8 +248,9 @@ def _print_dds(plant, fault: str | None, path: Path | None, loop) -> None:
 
     import numpy as np
 
-    lat = np.asarray(plant.latency_ms[50:] or plant.latency_ms or [np.nan])
-    p50, p99 = (float(v) for v in np.percentile(lat, [50, 99]))
+    from bwm.deploy.timing import percentiles_ms
+
+    p50, p99 = percentiles_ms(1e-3 * np.asarray(plant.latency_ms[50:] or plant.latency_ms))
     clipped = ", ".join(f"{k} {v}" for k, v in plant.limits.clipped.items())
     print(
         f"dds: {plant.commands_sent} commands sent, {plant.lost_states} states lost; "
@@ -249,9 +258,9 @@ def _print_dds(plant, fault: str | None, path: Path | None, loop) -> None:
         flush=True,
     )
     if path is not None:
-        step_ms = 1e3 * np.asarray(loop.log.column("compute_s", loop.cfg.warmup_steps))
-        step_p50, step_p99 = (float(v) for v in np.percentile(step_ms, [50, 99]))
+        step_p50, step_p99 = percentiles_ms(loop.log.column("compute_s", loop.cfg.warmup_steps))
         report = {
+            "overruns": int(loop.overruns),
             "step_ms_p50": step_p50,
             "step_ms_p99": step_p99,
             "fault": fault,

@@ -4,8 +4,10 @@ A reader thread takes every `rt/lowstate` as it arrives, checks it (CRC, finite 
 values, `bwm.deploy.dds.safety.check_state`) and answers it with the held `rt/lowcmd`, so the
 motors get a command at the robot's own rate (500 Hz) and the PD target of the last policy
 tick is held between ticks. The policy thread (`LiveLoop`) reads the newest state through
-`observe`, and `step` clips its targets (`CommandLimits`) and writes them at once; the time
-from that state's arrival to the command's write is logged (`latency_ms`).
+`observe` (taking what is queued itself, so a reader thread waiting for the interpreter lock
+never hands it an old one), and `step` clips its targets (`CommandLimits`) and writes them at
+once; the time from that state's publication (its source timestamp: the same clock on
+loopback, not on a robot) to the command's write is logged (`latency_ms`).
 
 The watchdog, in the reader thread, switches to damping (kp = 0, kd = the robot's damping
 gain, tau = 0 on every motor) within one policy tick and says why, on: no LowState for
@@ -106,6 +108,9 @@ class DdsPlant:
         self._cmd = {k: v.copy() for k, v in self._cmd_codec.zeros().items()}
         self._cmd["mode_pr"] = np.uint8(MODE_PR)
         self._lock = threading.Lock()
+        self._take_lock = threading.Lock()
+        self._stamp_ns = 0
+        self._used_stamp_ns = 0
         self._codec_lock = threading.Lock()
         self.fault: str | None = None
         self.on_fault: Callable[[str], None] | None = None
@@ -115,7 +120,6 @@ class DdsPlant:
         self._gyro = np.zeros(3)
         self._acc = np.zeros(3)
         self._arrival_s = 0.0
-        self._used_arrival_s = 0.0
         self._tick = -1
         self._tick_changed_s = 0.0
         self._tick_offset_ms: float | None = None
@@ -181,10 +185,11 @@ class DdsPlant:
     # The Plant interface -----------------------------------------------------------------
     def observe(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(root_pos_w (1, 3) zeros, root_mat_w (1, 3, 3), s_t (1, 67)) of the newest state."""
+        self._drain()  # the freshest state, even if the reader thread has not run yet
         with self._lock:
             q, dq, quat = self._q.copy(), self._dq.copy(), self._quat.copy()
             gyro, acc = self._gyro.copy(), self._acc.copy()
-            self._used_arrival_s = self._arrival_s
+            self._used_stamp_ns = self._stamp_ns
         imu_m = self._heading @ _quat_mat(quat)
         root_mat = imu_m @ self._imu_mat_b.T
         f = torch.float32
@@ -219,7 +224,7 @@ class DdsPlant:
         wanted = targets.detach().double().numpy()[0]
         self._target = self.limits.clip(wanted, self._target, measured)
         self._hold(self._target)
-        self.latency_ms.append((time.perf_counter() - self._used_arrival_s) * 1e3)
+        self.latency_ms.append((time.time_ns() - self._used_stamp_ns) * 1e-6)
 
     def qpos_of(self, root_pos: np.ndarray, root_quat: np.ndarray, joints: np.ndarray):
         """A qpos row (nq,) from a root pose and joint angles."""
@@ -292,14 +297,7 @@ class DdsPlant:
             self._state_in.wait(0.002)
             # Take even after a timeout: this thread may have waited for the interpreter lock
             # far longer than the wait, and states queued meanwhile are not stale.
-            samples = self._state_in.take()
-            for data in self._imu_in.take(1):
-                imu = self._imu_codec.decode(data)
-                self._acc = imu["accelerometer"].astype(np.float64)
-                self._have_imu = True
-            now = time.perf_counter()
-            for data in samples:
-                self._accept(data, now)
+            now, samples = self._drain()
             if self._states and self.fault is None:
                 self._watch(now, stale_s)
             if samples and self.fault is None:
@@ -319,7 +317,20 @@ class DdsPlant:
         if data is not None:
             self._send(data)
 
-    def _accept(self, data: bytes, now: float) -> None:
+    def _drain(self) -> tuple[float, list]:
+        """Take and check every state and torso IMU sample queued (either thread)."""
+        with self._take_lock:
+            samples = self._state_in.take_stamped()
+            for data in self._imu_in.take(1):
+                imu = self._imu_codec.decode(data)
+                self._acc = imu["accelerometer"].astype(np.float64)
+                self._have_imu = True
+            now = time.perf_counter()
+            for data, stamp_ns in samples:
+                self._accept(data, now, stamp_ns)
+        return now, samples
+
+    def _accept(self, data: bytes, now: float, stamp_ns: int) -> None:
         try:
             msg = self._state_codec.decode(data)
         except ValueError:
@@ -347,7 +358,7 @@ class DdsPlant:
             self._tick_offset_ms = offset
         with self._lock:
             self._q, self._dq, self._quat, self._gyro = q, dq, quat, gyro
-            self._arrival_s, self._tick = now, tick
+            self._arrival_s, self._tick, self._stamp_ns = now, tick, stamp_ns
             self._cmd["mode_machine"] = msg["mode_machine"]
         self._states += 1
 

@@ -80,10 +80,14 @@ class RawReader:
 
     def take(self, n: int = 64) -> list[bytes]:
         """Up to `n` samples that arrived since the last call, oldest first (never blocks)."""
+        return [data for data, _ in self.take_stamped(n)]
+
+    def take_stamped(self, n: int = 64) -> list[tuple[bytes, int]]:
+        """`take`, each sample with its writer's source timestamp (ns since the epoch)."""
         got = self._take(self._reader._ref, self._mask, n)
         if isinstance(got, int):
             raise OSError(f"DDS take failed ({got})")
-        return [data for data, info in got if info.valid_data]
+        return [(data, info.source_timestamp) for data, info in got if info.valid_data]
 
     def wait(self, timeout_s: float) -> bool:
         """Block until a sample is ready or `timeout_s` passed; True if one is ready."""
