@@ -28,7 +28,11 @@ def test_deploy_tracks_a_clip_through_dds_as_play_does(samples, g1):
     if not clip.exists():
         pytest.skip("sample clip idle_turn_270_001__A048 not fetched")
     result = run_pair(
-        PRETRAINED, clip, domain_id=fresh_domain(), duration_s=5.0, deploy_args=("--ramp-s", "0", "--overrun-ticks", "50")
+        PRETRAINED,
+        clip,
+        domain_id=fresh_domain(),
+        duration_s=5.0,
+        deploy_args=("--ramp-s", "0", "--overrun-ticks", "50"),
     )
     assert result.deploy_rc == 0, result.deploy_out[-2000:]
     assert "Traceback" not in result.deploy_out + result.bridge_out
