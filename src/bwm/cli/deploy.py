@@ -264,6 +264,7 @@ def _print_dds(plant, fault: str | None, path: Path | None, loop) -> None:
             "step_ms_p50": step_p50,
             "step_ms_p99": step_p99,
             "fault": fault,
+            "fault_time_unix": plant.fault_time_unix if fault is not None else None,
             "policy_steps": int(loop.log.count),
             "latency_ms_p50": p50,
             "latency_ms_p99": p99,

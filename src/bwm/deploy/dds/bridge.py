@@ -98,6 +98,7 @@ class SimBridge:
         self.stats = BridgeStats()
         self.record: list[np.ndarray] = []
         self._stop = threading.Event()
+        self._fault_told = False
         self._root0 = robot.data.qpos[:7].copy()
         self._nj = robot.plant.robot.num_joints
 
@@ -150,6 +151,9 @@ class SimBridge:
         data = self._state_bytes(reading, int((now - t0) * 1e3))
         since = None if self.stats.started_s is None else now - self.stats.started_s
         on = self.faults.active(since)
+        if on and not self._fault_told:
+            self._fault_told = True
+            print(f"fault {self.cfg.fault.kind} on at {time.time():.6f}", flush=True)
         if on and self.cfg.fault.kind == "die":
             os._exit(3)
         for sample in self.faults.filter(data, now, on):

@@ -113,6 +113,8 @@ class DdsPlant:
         self._used_stamp_ns = 0
         self._codec_lock = threading.Lock()
         self.fault: str | None = None
+        self.fault_time_unix: float | None = None
+        """When the watchdog switched to damping (seconds since the epoch)."""
         self.on_fault: Callable[[str], None] | None = None
         self._q = np.zeros(nj)
         self._dq = np.zeros(nj)
@@ -282,6 +284,7 @@ class DdsPlant:
             if self.fault is not None:
                 return
             self.fault, self._cmd_bytes = reason, data
+            self.fault_time_unix = time.time()
         self._send(data)
         if self.on_fault is not None:
             self.on_fault(reason)
