@@ -9,6 +9,7 @@ any traceback was printed, the policy steps and the states deploy counted as los
 only; each run is bounded in time.
 
     .venv/bin/python benchmarks/deploy_faults.py [--clip NAME] [--after-s 1.5] [--duration-s 4]
+        [--faults drop delay freeze corrupt crc die]
 """
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ def main() -> None:
     ap.add_argument("--clip", default="idle_turn_270_001__A048")
     ap.add_argument("--after-s", type=float, default=1.5)
     ap.add_argument("--duration-s", type=float, default=4.0)
+    ap.add_argument("--faults", nargs="+", default=list(FAULTS), choices=FAULTS)
     args = ap.parse_args()
     clip = fetch_samples().root / f"{args.clip}.npz"
     rows = []
-    for i, kind in enumerate(FAULTS):
+    for i, kind in enumerate(args.faults):
         r = run_pair(
             PRETRAINED,
             clip,

@@ -372,8 +372,9 @@ class DdsPlant:
             )
         elif now - self._tick_changed_s > stale_s:
             self.trip(f"LowState frozen: its tick has not advanced for {stale_s * 1e3:.0f} ms")
-        elif self._tick_offset_ms is not None:
-            # How late the newest state was when it arrived (no state: the first check).
+        elif self._tick_offset_ms is not None and self._arrival_s - self._tick_changed_s < 0.01:
+            # How late the newest state was when it arrived (no state: the first check; a
+            # repeated tick: the frozen check).
             age_ms = self._arrival_s * 1e3 - self._tick - self._tick_offset_ms
             if age_ms > stale_s * 1e3:
                 self.trip(f"LowState {age_ms:.0f} ms old (its tick is behind the clock)")
