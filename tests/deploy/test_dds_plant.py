@@ -234,3 +234,33 @@ def test_watchdog_damps_within_a_tick_and_says_why(g1, scene, kind, reason):
     if kind != "die_quietly":
         last = received[-1]
         assert np.all(last.kp == 0) and np.all(last.kd > 0)
+
+
+def test_no_robot_is_a_clear_error_before_any_command(g1, scene):
+    from bwm.errors import BwmInputError
+
+    plant = dds_plant(g1, scene, fresh_domain(), start_timeout_s=0.3)
+    try:
+        with pytest.raises(BwmInputError, match="no LowState within 0.3 s"):
+            plant.wait_for_state()
+        assert plant.commands_sent == 0
+    finally:
+        plant.close()
+
+
+def test_first_target_is_limited_from_the_measured_pose(g1, scene):
+    sim = SimPlant(g1, scene)
+    sim.set_pose(sim.stand_qpos())
+    domain = fresh_domain()
+    with bridge_thread(sim, domain_id=domain, gantry_s=30.0):
+        plant = dds_plant(g1, scene, domain)
+        try:
+            plant.wait_for_state()
+            measured = plant._q.copy()
+            plant.step(plant.pd_targets(torch.zeros(1, g1.num_joints)))
+        finally:
+            plant.close()
+    sim.close()
+    # The default stand is where the robot stands: nothing to clip on the first step.
+    np.testing.assert_allclose(measured, g1.default_joint_pos_rad, atol=1e-5)
+    assert plant.limits.clipped["velocity"] == 0

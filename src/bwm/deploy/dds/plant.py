@@ -163,6 +163,8 @@ class DdsPlant:
             raise BwmInputError(
                 TOPIC_TORSO_IMU, "no torso IMU sample", "check that the robot publishes it"
             )
+        with self._lock:  # the first policy target's change is limited from where it stands
+            self._target = self._q.copy()
 
     def align_heading(self, ref_quat_w: np.ndarray) -> None:
         """Turn the IMU's heading once so the robot faces the reference's first frame."""
