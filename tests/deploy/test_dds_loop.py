@@ -102,3 +102,23 @@ def test_interface_mismatch_is_refused_before_any_command(g1, small_model, check
     other = dataclasses.replace(g1, joint_names=tuple(reversed(g1.joint_names)))
     with pytest.raises(BwmInputError, match="Unitree's order"):
         _check_interface(checkpoint_path, small_model, other, 10)
+
+
+def test_keyboard_sets_r_safe_and_stop_is_the_estop():
+    import io
+
+    from bwm.cli.deploy import _Keyboard
+
+    calls = []
+
+    class Plant:
+        def estop(self, source):
+            calls.append(("estop", source))
+
+    class Loop:
+        def request_r_safe(self, value):
+            calls.append(("r_safe", value))
+
+    keys = _Keyboard(Plant(), Loop(), io.StringIO("2.5\nhello\nstop\n3.0\n"))
+    keys.thread.join(5.0)
+    assert calls == [("r_safe", 2.5), ("estop", "keyboard")]  # nothing read after the stop

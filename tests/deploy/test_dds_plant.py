@@ -241,7 +241,7 @@ def test_no_robot_is_a_clear_error_before_any_command(g1, scene):
 
     plant = dds_plant(g1, scene, fresh_domain(), start_timeout_s=0.3)
     try:
-        with pytest.raises(BwmInputError, match="no LowState within 0.3 s"):
+        with pytest.raises(BwmInputError, match=r"no LowState within 0\.3 s"):
             plant.wait_for_state()
         assert plant.commands_sent == 0
     finally:

@@ -130,14 +130,15 @@ def _check_interface(checkpoint: Path, model, robot, frames: int) -> None:
 class _Keyboard:
     """Stdin while deploying: `stop`, `estop`, `e` or `q` + Enter stops, a number is R_safe."""
 
-    def __init__(self, plant, loop) -> None:
-        self.plant, self.loop = plant, loop
-        threading.Thread(target=self._run, daemon=True).start()
+    def __init__(self, plant, loop, stream=None) -> None:
+        self.plant, self.loop, self.stream = plant, loop, stream or sys.stdin
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
 
     def _run(self) -> None:
         from bwm.deploy.console import parse_console_line
 
-        for line in sys.stdin:
+        for line in self.stream:
             word = line.strip().lower()
             if word in ("stop", "e", "q", "estop"):
                 self.plant.estop("keyboard")
