@@ -122,3 +122,30 @@ def test_keyboard_sets_r_safe_and_stop_is_the_estop():
     keys = _Keyboard(Plant(), Loop(), io.StringIO("2.5\nhello\nstop\n3.0\n"))
     keys.thread.join(5.0)
     assert calls == [("r_safe", 2.5), ("estop", "keyboard")]  # nothing read after the stop
+
+
+def test_websocket_estop_needs_the_token_then_stops():
+    import json
+
+    from websockets.sync.client import connect
+
+    from bwm.deploy.dds.estop import EstopServer, is_estop
+
+    assert is_estop('{"type": "estop"}') and not is_estop('{"type": "frame"}')
+    assert not is_estop("not json") and not is_estop(b'{"type": "estop"}')
+    stops = []
+    server = EstopServer(stops.append, "127.0.0.1", 0, token="secret")
+    try:
+        url = f"ws://127.0.0.1:{server.port}"
+        with connect(url) as ws:  # no greeting: the stop is not taken
+            ws.send('{"type": "estop"}')
+        with connect(url) as ws:
+            ws.send(json.dumps({"type": "hello", "token": "secret"}))
+            ws.send(json.dumps({"type": "r_safe", "value": 1.0}))  # ignored
+            ws.send(json.dumps({"type": "estop"}))
+            assert json.loads(ws.recv(timeout=5.0)) == {"type": "estop", "ok": True}
+    finally:
+        server.close()
+    assert stops == ["WebSocket"]
+    with pytest.raises(ValueError, match="without a token"):
+        EstopServer(stops.append, "0.0.0.0", 0, token=None)

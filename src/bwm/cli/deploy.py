@@ -163,6 +163,9 @@ def deploy(
     keyboard: bool = True,
     report_json: Path | None = None,
     fast_exit: bool = True,
+    estop_port: int | None = None,
+    estop_host: str = "127.0.0.1",
+    token: str | None = None,
 ) -> int:
     """Run the policy on a G1 (or `bwm sim-bridge`) over DDS at 50 Hz (docs/deploy.md).
 
@@ -182,6 +185,9 @@ def deploy(
         report_json: Also write the run's figures here (latency, counts, the fault).
         fast_exit: End the process as soon as the damping command is out and the report
             written, without the interpreter's teardown of torch and DDS (about 1 s).
+        estop_port: Also listen for `{"type": "estop"}` on a WebSocket at this port.
+        estop_host: Address the e-stop WebSocket binds (beyond loopback only with a token).
+        token: Shared secret an e-stop client sends first (default: $BWM_SERVE_TOKEN).
     """
     from bwm.cli.play import _ModeAnnouncer, _pin, load_controller
     from bwm.deploy.dds.plant import DdsPlant
@@ -201,6 +207,7 @@ def deploy(
     safety = SafetyCfg(stale_ms=stale_ms, ramp_s=ramp_s, overrun_ticks=overrun_ticks)
     node = DdsNode(interface, domain_id)
     plant = DdsPlant(robot, SceneModel.build(robot, setup.scene), node, safety, dry_run)
+    estop = None
     try:
         plant.wait_for_state()
         source = FileSource.from_file(
@@ -219,6 +226,9 @@ def deploy(
         plant.on_fault = loop.stop
         if keyboard:
             _Keyboard(plant, loop)
+        if estop_port is not None:
+            estop = _estop_server(plant, estop_host, estop_port, token)
+            print(f'e-stop: ws://{estop_host}:{estop.port} takes {{"type": "estop"}}')
         _pin(live.cpu, live.rt_priority)
         if plant.fault is None:
             try:
@@ -232,6 +242,8 @@ def deploy(
         plant.trip("end of the run")  # damping is the last command the robot gets
         _print_dds(plant, fault, report_json, loop)
     finally:
+        if estop is not None:
+            estop.close()
         plant.close()
         node.close()
     if fault is not None:
@@ -242,6 +254,20 @@ def deploy(
         sys.stderr.flush()
         os._exit(rc)
     return rc
+
+
+def _estop_server(plant, host: str, port: int, token: str | None):
+    from bwm.deploy.dds.estop import EstopServer
+    from bwm.deploy.guard import BIND_FIX, resolve_token
+
+    try:
+        return EstopServer(plant.estop, host, port, resolve_token(token))
+    except ValueError as exc:
+        raise BwmInputError("--estop-host", str(exc), BIND_FIX) from None
+    except OSError as exc:
+        raise BwmInputError(
+            f"{host}:{port}", f"cannot listen ({exc})", "pick a free port"
+        ) from None
 
 
 def _print_dds(plant, fault: str | None, path: Path | None, loop) -> None:
