@@ -116,9 +116,8 @@ def _check_interface(checkpoint: Path, model, robot, frames: int) -> None:
             "deploy a checkpoint trained on the G1",
         )
     want = {"state_dim": state_dim(nj), "action_dim": nj, "window_dim": frames * frame_dim(nj)}
-    cfg = getattr(model, "cfg", None)
     for key, value in want.items():
-        got = getattr(cfg, key, value)
+        got = getattr(model.cfg, key)
         if got != value:
             raise BwmInputError(
                 checkpoint,
@@ -190,6 +189,7 @@ def deploy(
         token: Shared secret an e-stop client sends first (default: $BWM_SERVE_TOKEN).
     """
     from bwm.cli.play import _ModeAnnouncer, _pin, load_controller
+    from bwm.deploy.checkpoint import load_bwm
     from bwm.deploy.dds.plant import DdsPlant
     from bwm.deploy.dds.safety import SafetyCfg
     from bwm.deploy.dds.transport import DdsNode
@@ -202,8 +202,9 @@ def deploy(
 
     setup = trained_setup(checkpoint)
     robot = get_robot(setup.robot)
+    # The network's interface against the messages' before anything is exported or sent.
+    _check_interface(checkpoint, load_bwm(checkpoint), robot, setup.window_frames)
     controller = load_controller(checkpoint, live, robot, setup.scene.control_dt_s)
-    _check_interface(checkpoint, getattr(controller, "model", None), robot, setup.window_frames)
     safety = SafetyCfg(stale_ms=stale_ms, ramp_s=ramp_s, overrun_ticks=overrun_ticks)
     node = DdsNode(interface, domain_id)
     plant = DdsPlant(robot, SceneModel.build(robot, setup.scene), node, safety, dry_run)
