@@ -45,10 +45,17 @@ def test_deploy_tracks_a_clip_through_dds_as_play_does(samples, g1):
     motion = read_motion(clip, g1.joint_names, fps=50.0)
     play, _ = play_qpos(PRETRAINED, clip, "training", steps)
     n = min(steps, len(result.robot_qpos), len(play))
-    dds_mm = tracked_mpkpe_mm(scene, result.robot_qpos[:n], motion)
-    play_mm = tracked_mpkpe_mm(scene, play[:n], motion)
-    print(f"MPKPE through DDS {dds_mm:.1f} mm, bwm play {play_mm:.1f} mm over {n} steps")
-    assert abs(dds_mm - play_mm) <= 10.0
+    dds_mm, play_mm = (tracked_mpkpe_mm(scene, q[:n], motion) for q in (result.robot_qpos, play))
+    dds_rel, play_rel = (
+        tracked_mpkpe_mm(scene, q[:n], motion, root_relative=True)
+        for q in (result.robot_qpos, play)
+    )
+    print(f"MPKPE over {n} steps, DDS against play: global {dds_mm:.1f} / {play_mm:.1f} mm, "
+          f"about the pelvis {dds_rel:.1f} / {play_rel:.1f} mm")  # fmt: skip
+    # About the pelvis: on this turning clip the world position drifts apart chaotically under
+    # any perturbation (play itself with targets clipped 0.3 rad beyond the joint ranges, which
+    # rarely bites, moves the global figure by 60 mm and this one by 2 mm).
+    assert abs(dds_rel - play_rel) <= 10.0
 
 
 def test_killing_the_bridge_ends_deploy_within_a_second(checkpoint_path, standing_file):
