@@ -168,8 +168,8 @@ def _loop_cfg(live: LiveOptions):
 class _ModeAnnouncer:
     """Prints each mode change (the hold when a stream stops, and the resume)."""
 
-    def __init__(self) -> None:
-        self.mode = None
+    def __init__(self, policy_waits: bool = False) -> None:
+        self.mode, self.policy_waits = None, policy_waits
 
     def __call__(self, snap) -> None:
         if snap.mode != self.mode:
@@ -177,7 +177,8 @@ class _ModeAnnouncer:
             what = {
                 "idle": "waiting for the first frames",
                 "running": "policy running",
-                "hold": "stream stopped: holding the default stand on direct PD",
+                "hold": "stream stopped: holding the stand"
+                + (" with the policy" if self.policy_waits else " on direct PD"),
                 "stopped": "stopped",
             }[snap.mode.name.lower()]
             print(f"[{snap.time_s:7.2f} s] {snap.mode.name.lower()}: {what}", flush=True)
@@ -186,7 +187,7 @@ class _ModeAnnouncer:
 def _run(loop, viewer_port: int | None, host: str) -> None:
     from bwm.deploy.console import ConsoleControl
 
-    loop.observers.append(_ModeAnnouncer())
+    loop.observers.append(_ModeAnnouncer(loop.standing is not None))
     viewer = None
     if viewer_port is not None:
         from bwm.deploy.viewer import LiveViewer, ViewerCfg
@@ -205,6 +206,21 @@ def _run(loop, viewer_port: int | None, host: str) -> None:
             viewer.close()
         loop.close()
     print(report.text())
+    print(_wait_text(loop), flush=True)
+
+
+def _wait_text(loop) -> str:
+    """Seconds per mode, and the falls counted when the policy holds the waits."""
+    import numpy as np
+
+    modes = np.asarray(loop.log.column("mode"))
+    parts = [
+        f"{mode.name.lower()} {np.count_nonzero(modes == mode) * loop.cfg.period_s:.1f} s"
+        for mode in type(loop.mode)
+        if mode.name != "STOPPED"
+    ]
+    falls = f"; falls {loop.falls}" if loop.standing is not None else ""
+    return "time per mode: " + ", ".join(parts) + falls
 
 
 def play(
@@ -281,6 +297,7 @@ def serve(
     human_height_m: float = 1.75,
     stream_in: Literal["process", "thread"] = "process",
     tick: Literal["auto", "arrival", "phase", "clock"] = "auto",
+    wait: Literal["policy", "pd"] = "policy",
 ) -> int:
     """Drive the policy from a WebSocket command stream (docs/live_control.md), with the viewer.
 
@@ -308,6 +325,10 @@ def serve(
             15-25 ms); "clock", on a fixed 20 ms clock; "auto": arrival ticks for
             `--source human` (frames ready after an IK of varying time, which a phase-locked
             clock misses; docs/retargeting.md), the phase lock for robot frames.
+        wait: What holds the robot before the first frames and while the stream pauses:
+            "policy", the policy tracking a standing reference that settles from where the
+            robot is into the default stand (`bwm.deploy.standing`); "pd", the default stand
+            on direct PD (the robot falls within a second).
     """
     import dataclasses
 
@@ -334,7 +355,7 @@ def serve(
     if tick == "auto":
         tick = "arrival" if source == "human" else "phase"
     ticks = dataclasses.replace(cfg.tick, mode=TickMode(tick))
-    loop = LiveLoop(controller, stream, plant, dataclasses.replace(cfg, tick=ticks))
+    loop = LiveLoop(controller, stream, plant, dataclasses.replace(cfg, tick=ticks, wait=wait))
     _pin(live.cpu, live.rt_priority)
     greeting = ", clients send the token first" if token else ""
     print(f"command stream: {stream.url} (idle until frames arrive{greeting})")

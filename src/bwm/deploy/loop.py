@@ -41,6 +41,7 @@ from bwm.controller import Controller, InvalidateReason
 from bwm.deploy.phase import PhaseLockCfg, PhaseState, next_period
 from bwm.deploy.plant import Plant
 from bwm.deploy.sources import CommandSource
+from bwm.deploy.standing import StandingCfg, StandingReference, fallen
 from bwm.deploy.tick import FrameSignal, TickCfg, TickMode, wait_until_due
 from bwm.deploy.timing import STAGES, LoopReport, StageClock, StepLog, timing_table
 from bwm.deploy.window import FrameBuffer, WindowBuilder, WindowCfg
@@ -98,12 +99,19 @@ class LoopCfg:
     """The reference waits (repeats its frame) rather than come closer than this to the newest
     frame (capped at the look-ahead): after a stall shorter than the hold timeout at most
     window - this many frames stay extrapolated, instead of the whole window."""
+    wait: str = "pd"
+    """What holds the robot while no frames drive it (IDLE, HOLD): "pd", the default stand on
+    direct PD; "policy", the policy tracking a standing reference (`bwm.deploy.standing`)."""
+    standing: StandingCfg = field(default_factory=StandingCfg)
+    """With `wait` "policy": the standing reference and the fall criterion."""
 
     def __post_init__(self) -> None:
         if not (self.control_hz > 0 and self.hold_timeout_s > 0 and self.warmup_steps >= 0):
             raise ValueError(f"bad loop config: {self}")
         if self.resync_slack_frames < 0 or self.min_lead_frames < 0:
             raise ValueError(f"bad loop config: {self}")
+        if self.wait not in ("pd", "policy"):
+            raise ValueError(f"wait must be 'pd' or 'policy', not {self.wait!r}")
         if not self.tick.min_period_s <= self.period_s <= self.tick.max_period_s:
             raise ValueError(f"the control period must lie within the tick's bounds: {self}")
 
@@ -177,6 +185,13 @@ class LiveLoop:
         if self._signal is not None and self.cfg.pacing is Pacing.REALTIME:
             modes.add(TickMode.ARRIVAL)
         self.tick_mode = self.cfg.tick.mode if self.cfg.tick.mode in modes else TickMode.CLOCK
+        self.standing = None
+        if self.cfg.wait == "policy":
+            frames = self.cfg.window.window_frames
+            self.standing = StandingReference(plant.robot, self.cfg.standing, self.cfg.period_s,
+                                              frames)  # fmt: skip
+        self.falls = 0
+        self._fallen = False
         """The tick used: a source that does not stream (file replay) runs on the fixed clock,
         and arrival ticks need real time (free running has nothing to wait for)."""
 
@@ -225,7 +240,7 @@ class LiveLoop:
     def _update_mode(self, now: float) -> None:
         lookahead = self.cfg.window.lookahead_frames
         if self.mode in (LoopMode.IDLE, LoopMode.HOLD) and self._enough_fresh():
-            if self.mode is LoopMode.HOLD:
+            if self.mode is LoopMode.HOLD or self.standing is not None:
                 self._handoff()
             self.mode = LoopMode.RUNNING
             self.current = max(self.buffer.newest - lookahead, self.buffer.newest - self.fresh + 1)
@@ -246,8 +261,13 @@ class LiveLoop:
             self.current = self.buffer.newest - lookahead
 
     def _handoff(self) -> None:
-        """To or from direct PD control: G_{t-1} no longer describes the situation."""
-        self.controller.invalidate(torch.ones(1, dtype=torch.bool), InvalidateReason.PD_HANDOFF)
+        """To or from direct PD control (or the standing reference): G_{t-1} is discarded."""
+        everyone = torch.ones(1, dtype=torch.bool)
+        if self.standing is not None:  # the policy kept control: only its reference switched
+            self.standing.stop()
+            self.controller.invalidate(everyone, InvalidateReason.BEHAVIOUR_SWITCH)
+            return
+        self.controller.invalidate(everyone, InvalidateReason.PD_HANDOFF)
         # The PD hold applied the default pose, i.e. action zero: that is a_{t-1} on resuming.
         self._a_prev = self._zero_action
 
@@ -260,9 +280,13 @@ class LiveLoop:
         self._update_mode(now)
         t.append(time.perf_counter())
         result = None
-        if self.mode is LoopMode.RUNNING:
+        standing = self.standing is not None and self.mode in (LoopMode.IDLE, LoopMode.HOLD)
+        if self.mode is LoopMode.RUNNING or standing:
             root_pos, root_mat, state = self.plant.observe()
-            window = self.builder.build(self.buffer, self.current, root_pos, root_mat)
+            if standing:
+                window = self._standing_window(root_pos, root_mat)
+            else:
+                window = self.builder.build(self.buffer, self.current, root_pos, root_mat)
             t.append(time.perf_counter())
             result = self.controller.step(window, state, a_prev=self._a_prev)
             self._a_prev = None
@@ -281,6 +305,15 @@ class LiveLoop:
         self._log_step(row, result)
         return row
 
+    def _standing_window(self, root_pos: torch.Tensor, root_mat: torch.Tensor) -> torch.Tensor:
+        """c_t of the standing reference, restarted from the robot's pose when a wait begins."""
+        assert self.standing is not None
+        if not self.standing.started:
+            qpos = self.plant.qpos
+            joints = qpos[self.plant.scene.joint_qpos_adr]
+            self.standing.restart(qpos[0:3], qpos[3:7], joints)
+        return self.standing.window(self.builder, root_pos, root_mat)
+
     def _log_step(self, row: int, result) -> None:
         log = self.log
         log.mode[row] = self.mode
@@ -297,6 +330,10 @@ class LiveLoop:
         self._publish(row)
 
     def _publish(self, row: int) -> None:
+        if self.standing is not None:  # falls are counted where the robot can be kept up
+            down = fallen(self.plant.qpos, self.cfg.standing)
+            self.falls += down and not self._fallen
+            self._fallen = down
         ref = None
         if self.buffer.count:
             f = self.builder.frame(self.buffer, max(self.current, 0))
