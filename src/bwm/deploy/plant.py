@@ -34,6 +34,8 @@ class Plant(Protocol):
 
     robot: Robot
     terrain: Terrain | None
+    scene: SceneModel
+    """The compiled scene the plant simulates or mirrors (qpos layout, joint addresses)."""
 
     def observe(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(root_pos_w (1, 3), root_mat_w (1, 3, 3), s_t (1, 67))."""

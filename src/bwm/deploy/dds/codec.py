@@ -153,7 +153,7 @@ class Codec:
 
     def with_crc(self, msg: Message) -> Message:
         """`msg` with its `crc` field set (in place; returned for chaining)."""
-        msg["crc"] = np.uint32(self.crc(msg))
+        msg["crc"] = np.asarray(self.crc(msg), dtype=np.uint32)
         return msg
 
     def crc_ok(self, msg: Message) -> bool:

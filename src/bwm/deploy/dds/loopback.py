@@ -71,6 +71,7 @@ def run_pair(
         text=True,
         env=env,
     )  # fmt: skip
+    assert bridge.stdout is not None  # stdout=PIPE
     try:
         lines = []
         deadline = time.monotonic() + 120.0
