@@ -15,18 +15,14 @@ from bwm.eval.leak import (
     overlap_notes,
     policy_overlap,
 )
+from bwm.eval.splits import pinned_sides
 from bwm.motion.augment import mirror
 from bwm.motion.corpus import ClipEntry, Corpus
 from bwm.motion.fingerprint import training_record
 from bwm.motion.io import write_npz
 
-PINNED_STANDARD = {
-    "idle_turn_270_001__A048",
-    "idle_turn_360_001__A047",
-    "jog_backward_loop_003__A023",
-    "jog_forward_loop_003__A021",
-    "walk_arc_cw_loop_002__A046",
-}
+# The shipped pinned Standard clips (their five names are checked in test_splits_groups.py).
+PINNED_STANDARD = {g for g, side in pinned_sides().items() if side == "standard"}
 
 
 def _corpus(root, motions, g1_model, groups=None) -> Corpus:
