@@ -39,6 +39,12 @@ register_command("train", "bwm.cli.train", "train", "Train a policy with sequenc
 register_command(
     "distill", "bwm.cli.distill", "distill", "Distil teacher policies into a student (DAgger)."
 )
+register_command(
+    "expert train", "bwm.cli.expert", "expert_train", "Train the privileged expert with PPO."
+)
+register_command(
+    "expert split", "bwm.cli.expert", "expert_split", "Carve the expert's validation clips."
+)
 register_command("export", "bwm.cli.export", "export", "Export the deployed step to ONNX.")
 register_command("eval", "bwm.cli.eval", "eval_cmd", "Score checkpoints on the four splits.")
 register_command(

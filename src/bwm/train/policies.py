@@ -24,8 +24,17 @@ from bwm.model.mlp import MLPTracker
 from bwm.model.normalizer import Reduce
 from bwm.train.config import R_SAFE_TRAINING, AuxLossCfg
 
-OBS_KEYS = ("window", "window_clean", "state", "prev_action", "critic", "episode_start")
-"""What the runner stores per step of the observation (the environment's `obs` mapping)."""
+OBS_KEYS = (
+    "window",
+    "window_clean",
+    "state",
+    "prev_action",
+    "critic",
+    "episode_start",
+    "privileged",
+)
+"""What the runner stores per step of the observation (the environment's `obs` mapping; the
+privileged expert's environment adds `privileged`)."""
 
 
 class Act(NamedTuple):
