@@ -80,7 +80,7 @@ class SpeedCurriculumCfg:
     """Fewer finished episodes in the window never raise it."""
 
     def __post_init__(self) -> None:
-        if self.window_iterations < 1 or not 0 < self.survival_rate <= 1:
+        if self.window_iterations < 1 or not 0 <= self.survival_rate <= 1 or self.min_episodes < 0:
             raise ValueError(f"bad speed curriculum: {self}")
 
 

@@ -90,7 +90,7 @@ class SpeedCurriculum:
         total = sum(e for e, _ in self.window)
         if total < self.cfg.min_episodes:
             return False
-        if sum(s for _, s in self.window) / total < self.cfg.survival_rate:
+        if sum(s for _, s in self.window) / max(total, 1.0) < self.cfg.survival_rate:
             return False
         self.stage += 1
         self.window.clear()
@@ -104,6 +104,17 @@ class SpeedCurriculum:
         """Restore `state`."""
         self.stage = state["stage"]
         self.window = deque(map(tuple, state["window"]), maxlen=self.cfg.window_iterations)
+
+
+def teacher_state(teacher) -> dict[str, Tensor] | None:
+    """Every tensor attribute of the teacher (its clocks, headings, last command), copied.
+
+    A peer keeps its episode memory in tensor attributes; saving all of them, constants
+    included, stays complete when one is added.
+    """
+    if teacher is None:
+        return None
+    return {k: v.clone() for k, v in vars(teacher).items() if isinstance(v, Tensor)}
 
 
 def tightened_limit(limit_m: float, path_error_m: float, cfg) -> float:
@@ -297,7 +308,6 @@ class ExpertRunner(Runner):
 
     def state(self) -> dict:
         """The base runner's state plus everything of the expert's run."""
-        teacher = getattr(self.teacher, "state_dict", None)
         return super().state() | {
             "expert_cfg": self.xcfg,
             "speed_curriculum": self.speed.state(),
@@ -307,7 +317,7 @@ class ExpertRunner(Runner):
             "curve": self.curve,
             "torch_rng": torch.get_rng_state(),
             "numpy_rng": np.random.get_state(),
-            "teacher_state": teacher() if teacher is not None else None,
+            "teacher_state": teacher_state(self.teacher),
         }
 
     def resume(self, path: Path) -> None:
@@ -321,7 +331,8 @@ class ExpertRunner(Runner):
         torch.set_rng_state(ck["torch_rng"])
         np.random.set_state(ck["numpy_rng"])
         if self.teacher is not None and ck["teacher_state"] is not None:
-            self.teacher.load_state_dict(ck["teacher_state"])
+            for k, v in ck["teacher_state"].items():
+                setattr(self.teacher, k, v.clone())
         # The environment's state (sampling weights, path limit) came back with `env`.
         log = self.cfg.out_dir / "log.jsonl"
         kept = [json.dumps({"iteration": i + 1} | h) for i, h in enumerate(self.history)]
