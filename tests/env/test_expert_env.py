@@ -102,19 +102,20 @@ def expert_env(flat_motion):
 def test_privileged_observation_and_path_termination(expert_env, g1):
     env = expert_env
     obs = env.reset()
-    h, p = env.expert.history_steps, env.expert.privileged_dim
+    p = env.expert.privileged_dim
     assert obs["privileged"].shape == (3, p)
     # A fresh episode has only its first step in the history.
     assert obs["privileged"][:, PATH_FEATURES:].eq(0).all()
     assert obs["critic"].shape[-1] == env.reset()["critic"].shape[-1]
     torch.testing.assert_close(obs["critic"][:, -p:], obs["privileged"])
-    # The robot is put 0.3 m beside the reference in env 0 (limit 0.15 m): the path term ends its episode.
+    # The robot is put 0.3 m beside the reference in env 0 (limit 0.15 m): the path term
+    # ends its episode.
     ids = torch.arange(3)
     env.set_motion(ids, torch.zeros(3, dtype=torch.long), torch.zeros(3, dtype=torch.long))
     qpos, qvel = env.sim.qpos.clone(), env.sim.qvel.clone()
     qpos[0, 1] += 0.3
     env.sim.set_state(torch.tensor([True, False, False]), qpos, qvel)
-    _, reward, done, info = env.step(torch.zeros(3, g1.num_joints))
+    _, _, done, info = env.step(torch.zeros(3, g1.num_joints))
     assert info["terminations"]["path"].tolist() == [True, False, False]
     assert info["path_error_m"][0].item() == pytest.approx(0.3, abs=0.03)
     x, dt = env.expert, env.cfg.scene.control_dt_s
@@ -138,3 +139,18 @@ def test_speed_ceiling_restricts_sampling(expert_env):
     assert env.sampler.weights.tolist() == [1.0, 0.0]
     env.set_max_speed(1.0)
     assert env.sampler.weights.tolist() == [0.5, 0.5]
+
+
+def test_cached_states_equal_fresh_ones(expert_env, g1):
+    env = expert_env
+    env.reset()
+    for _ in range(3):  # auto-resets included: the path limit ends some episodes
+        env.step(0.3 * torch.ones(3, g1.num_joints))
+        fresh_robot, fresh_ref = env._robot_state(), _fresh_reference(env)
+        torch.testing.assert_close(env.robot_state().body_pos_w, fresh_robot.body_pos_w)
+        torch.testing.assert_close(env.robot_state().joint_vel, fresh_robot.joint_vel)
+        torch.testing.assert_close(env.reference_state().body_pos_w, fresh_ref.body_pos_w)
+
+
+def _fresh_reference(env):
+    return env.lib.state(env.lib.global_frames(env.clip, env.frame))

@@ -165,13 +165,13 @@ def test_resume_is_bit_exact(tmp_path, samples):
     run_expert(cfg.with_out_dir(tmp_path / "b"), iterations=2)
     resumed = run_expert(cfg, resume=tmp_path / "b" / "model_000002.pt", iterations=4)
     assert resumed.iteration == straight.iteration == 4
-    for (name, p), q in zip(
-        straight.policy.state_dict().items(), resumed.policy.state_dict().values()
-    ):
+    a, b = straight.policy.state_dict(), resumed.policy.state_dict()
+    for (name, p), q in zip(a.items(), b.values(), strict=True):
         assert torch.equal(p, q), name
-    strip = lambda rows: [
-        {k: v for k, v in r.items() if not k.startswith(("perf/", "wall"))} for r in rows
-    ]  # noqa: E731
+
+    def strip(rows):
+        return [{k: v for k, v in r.items() if not k.startswith(("perf/", "wall"))} for r in rows]
+
     assert strip(resumed.curve) == strip(straight.curve) and len(straight.curve) == 2
     for r, q in zip(strip(resumed.history), strip(straight.history), strict=True):
         assert r == q, {k: (r[k], q.get(k)) for k in r if r[k] != q.get(k)}

@@ -137,6 +137,23 @@ class ExpertEnv(TrackingEnv):
         self.sampler.set_weights(self._base_weights * keep)
 
     # Overrides ---------------------------------------------------------------------------
+    def robot_state(self) -> TrackState:
+        """The robot's state at the last observation (what a teacher labels; no recomputation).
+
+        Valid as long as the simulator is moved only through `step`, `reset` and `set_motion`.
+        """
+        return self._last_robot
+
+    def reference_state(self) -> TrackState:
+        """The reference at the last observation's frame."""
+        return self._last_ref
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from `state_dict`; the last observation's states are read back from it."""
+        super().load_state_dict(state)
+        self._last_robot = self._robot_state()
+        self._last_ref = self.lib.state(self.lib.global_frames(self.clip, self.frame))
+
     def _reset_envs(self, mask, clips, starts, fallen, place) -> None:
         super()._reset_envs(mask, clips, starts, fallen, place)
         self.path_hist = self.path_hist.masked_fill(mask[:, None, None], 0.0)
@@ -175,7 +192,8 @@ class ExpertEnv(TrackingEnv):
 
     def _observe(self, robot, action=None, ref_now=None, robot_b=None):
         if ref_now is None:
-            ref_now = self.reference_state()
+            ref_now = self.lib.state(self.lib.global_frames(self.clip, self.frame))
+        self._last_robot, self._last_ref = robot, ref_now
         obs = super()._observe(robot, action, ref_now, robot_b)
         root = self.idx.root
         feat = path_features(
