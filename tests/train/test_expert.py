@@ -172,7 +172,8 @@ def test_resume_is_bit_exact(tmp_path, samples):
     def strip(rows):
         return [{k: v for k, v in r.items() if not k.startswith(("perf/", "wall"))} for r in rows]
 
-    assert strip(resumed.curve) == strip(straight.curve) and len(straight.curve) == 2
+    assert strip(resumed.curve) == strip(straight.curve)
+    assert [r["iteration"] for r in straight.curve] == [0, 2, 4]
     for r, q in zip(strip(resumed.history), strip(straight.history), strict=True):
         assert r == q, {k: (r[k], q.get(k)) for k in r if r[k] != q.get(k)}
     logged = [json.loads(x) for x in (tmp_path / "b" / "log.jsonl").read_text().splitlines()]

@@ -228,6 +228,8 @@ class ExpertRunner(Runner):
         """Iterate to `cfg.iterations`, validating and checkpointing as configured."""
         out, every = self.cfg.out_dir, self.xcfg.validation.interval_iterations
         out.mkdir(parents=True, exist_ok=True)
+        if self.validation_env is not None and self.iteration == 0 and not self.curve:
+            self._validate_and_save(out / "model_000000.pt")  # the start: the student itself
         while self.iteration < self.cfg.iterations:
             stats = self.iterate()
             self.history.append(stats)
