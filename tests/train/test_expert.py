@@ -180,3 +180,17 @@ def test_resume_is_bit_exact(tmp_path, samples):
     assert [r["iteration"] for r in logged] == [1, 2, 3, 4]
     assert resumed.speed.max_speed == 1.0  # the curriculum rose and came back with the resume
     assert math.isfinite(straight.curve[-1]["path_error_m"])
+
+
+def test_load_expert_round_trip(tmp_path):
+    from bwm.train.expert_run import build_expert, load_expert
+
+    xcfg = ExpertCfg(train=dataclasses.replace(ExpertCfg().train, mlp_hidden=(16,)))
+    expert = build_expert(xcfg, 50)
+    with torch.no_grad():
+        expert.actor[0].weight.add_(1.0)
+    save_checkpoint(tmp_path / "x.pt", {"policy": expert.state_dict(), "expert_cfg": xcfg})
+    loaded, cfg = load_expert(tmp_path / "x.pt")
+    assert cfg == xcfg
+    for (k, v), w in zip(expert.state_dict().items(), loaded.state_dict().values(), strict=True):
+        assert torch.equal(v, w), k

@@ -32,9 +32,10 @@ class AnchorCfg:
     ask for a gait the teacher does not have, the pose should stay the teacher's."""
     decay_iterations: int = 300
     """Policy updates over which the weight falls."""
-    cap: float = 10.0
-    """Per-sample cap of the squared action error summed over joints (a distilled MLP's own
-    error is 2-5): a state the teacher handles badly pulls no harder than this."""
+    cap: float = 20.0
+    """Per-sample cap of the squared action error summed over joints (a DAgger MLP student's
+    own error is 5-15 after a few hundred iterations): a state the teacher handles badly, or
+    one far from anything it saw, pulls no harder than this."""
 
     def __post_init__(self) -> None:
         if min(self.weight_start, self.weight_end, self.cap) < 0 or self.decay_iterations < 1:

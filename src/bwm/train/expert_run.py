@@ -110,6 +110,21 @@ def expert_cfg_from_checkpoint(path: Path) -> ExpertCfg:
     return load_checkpoint(path, keys=("expert_cfg",))["expert_cfg"]
 
 
+def load_expert(path: Path, device: str = "cpu"):
+    """(the trained `ExpertActorCritic`, its `ExpertCfg`) of an expert run's checkpoint.
+
+    What a later distillation into the deployable student loads as its teacher: its actor
+    needs `obs["privileged"]`, which `ExpertEnv` provides.
+    """
+    from bwm.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(path, device, ("policy", "expert_cfg"))
+    xcfg = ck["expert_cfg"]
+    policy = build_expert(xcfg, ck["policy"]["critic.normalizer.mean"].shape[0]).to(device)
+    policy.load_state_dict(ck["policy"])
+    return policy.eval(), xcfg
+
+
 def run_expert(
     xcfg: ExpertCfg, resume: Path | None = None, iterations: int | None = None
 ) -> ExpertRunner:
