@@ -194,3 +194,31 @@ def test_load_expert_round_trip(tmp_path):
     assert cfg == xcfg
     for (k, v), w in zip(expert.state_dict().items(), loaded.state_dict().values(), strict=True):
         assert torch.equal(v, w), k
+
+
+@pytest.mark.slow
+def test_timed_checkpoint_keeps_only_the_newest(tmp_path, samples):
+    from bwm.train.expert_run import run_expert
+
+    clip = carve_validation(samples, ("step_rotate_idle_000_002__A026",))[1]
+    save_corpus(clip.absolute(), tmp_path / "t.json")
+    base = ExpertCfg()
+    cfg = ExpertCfg(
+        train=dataclasses.replace(
+            base.train,
+            num_envs=2,
+            corpus=tmp_path / "t.json",
+            mlp_hidden=(8,),
+            iterations=3,
+            ppo=PPOCfg(num_steps_per_env=4, num_epochs=1, num_minibatches=2),
+        ),
+        path=dataclasses.replace(base.path, speeds=(1.0,)),
+        anchor=AnchorCfg(enabled=False),
+        checkpoint_minutes=1e-9,  # every iteration is past due
+    ).with_out_dir(tmp_path / "run")
+    runner = run_expert(cfg)
+    assert sorted(p.name for p in (tmp_path / "run").glob("*.pt")) == [
+        "latest.pt",
+        "model_000003.pt",
+    ]
+    assert runner.iteration == 3

@@ -8,8 +8,9 @@ On top of `Runner` (sequence PPO, critic warm-up, KL-adaptive rate, bit-exact re
   path-limit curriculum tightens the path termination as the validation path error falls;
 - every `validation.interval_iterations` the validation clips are played (`validate`), a
   checkpoint is written and the learning curve (`curve.csv`, `curve.json`) rewritten;
-- a checkpoint is written every `checkpoint_minutes` of wall time and at the end, atomically,
-  `latest.pt` beside it; `best.pt` follows the selection rule of docs/expert.md;
+- every checkpoint is written atomically: `latest.pt` every `checkpoint_minutes` of wall time
+  (only the newest kept), `model_<iteration>.pt` and `latest.pt` at each validation and at the
+  end; `best.pt` follows the selection rule of docs/expert.md;
 - a resume continues bit for bit: the base runner's state plus the curricula, the counters, the
   torch and numpy global generators and the teacher's history; `log.jsonl` is cut back to the
   checkpoint's iterations and continued.
@@ -240,11 +241,12 @@ class ExpertRunner(Runner):
             if self.validation_env is not None and self.iteration % every == 0:
                 self._validate_and_save(path)
             elif (
-                time.perf_counter() - self._last_save > 60 * self.xcfg.checkpoint_minutes
-                or self.iteration % self.cfg.save_interval == 0
+                self.iteration % self.cfg.save_interval == 0
                 or self.iteration == self.cfg.iterations
             ):
                 self.save(path)
+            elif time.perf_counter() - self._last_save > 60 * self.xcfg.checkpoint_minutes:
+                self.save(out / "latest.pt", latest=False)  # timed: only the newest is kept
         return self.history
 
     def _validate_and_save(self, path: Path) -> None:
