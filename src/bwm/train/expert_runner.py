@@ -252,6 +252,7 @@ class ExpertRunner(Runner):
     def _validate_and_save(self, path: Path) -> None:
         from bwm.train.expert_validate import validate
 
+        assert self.validation_env is not None  # the caller checked
         env = self.validation_env()
         try:
             row = validate(self.policy, env, self.xcfg.validation, self.validation_names)
@@ -294,7 +295,7 @@ class ExpertRunner(Runner):
     def _write_curve(self) -> None:
         out = self.cfg.out_dir
         atomic_write_text(out / "curve.json", json.dumps(self.curve, indent=1) + "\n")
-        lines = [",".join(CURVE_KEYS)]
+        lines: list[str] = [",".join(CURVE_KEYS)]
         lines += [",".join(f"{row[k]:.6g}" for k in CURVE_KEYS) for row in self.curve]
         atomic_write_text(out / "curve.csv", "\n".join(lines) + "\n")
 

@@ -5,11 +5,17 @@ configuration of the training environment (no noise, randomization, pushes or te
 block (iv) zero), by the evaluation's own `rollout_batch`; the learning curve records:
 
 - `path_error_m`: the mean over clips of the mean horizontal root error to the reference;
-- `path_sr`: the share of clips that never fail the path criterion, a fall term of
-  `bwm.eval.metrics` or the displacement term (the root's horizontal displacement over the last
-  2 s differs from the reference's by more than 0.5 m);
-- `sr`: the share that pass the whole evaluation criterion (the pose term too);
-- `mpkpe_mm`: root-relative MPKPE, as Table 3; `falls`: clips in which a fall term fired.
+- `path_sr`: the share of clips that never fail the path criterion: a relative fall term of
+  `bwm.eval.metrics` (`PATH_FALL_TERMS`: pelvis height, tilt or an end effector's height off the
+  reference's by the training terminations' margins) or the displacement term (the root's
+  horizontal displacement over the last 2 s differs from the reference's by more than 0.5 m);
+- `sr`: the share that pass the whole of bwm's evaluation criterion (pose and heading too);
+- `mpkpe_mm`: root-relative MPKPE, as Table 3; `falls`: clips in which a relative fall term
+  fired.
+
+The path criterion and `falls` keep the relative fall terms they were written with (before the
+evaluation gained its absolute fall test), so that a run's curve means the same from its first
+validation to its last; `sr` is the evaluation's own verdict of the day.
 """
 
 from __future__ import annotations
@@ -19,12 +25,18 @@ from torch import Tensor
 
 from bwm.eval import metrics as mt
 from bwm.eval.config import EvalCfg
-from bwm.eval.rollout import end_effector_ids, rollout_batch, score
+from bwm.eval.rollout import rollout_batch, score
+from bwm.state import BodyIndex
 from bwm.train.expert_config import ValidationCfg
+
+PATH_FALL_TERMS = ("fall_height", "fall_tilt", "fall_end_effector")
+"""The relative fall terms of bwm's criterion that the path criterion counts as a fall."""
 
 
 class _MeanActor:
     """The expert as `rollout_batch` calls a policy: its action mean, no filter."""
+
+    name = "expert"
 
     def __init__(self, policy) -> None:
         self.policy = policy
@@ -38,15 +50,17 @@ class _MeanActor:
         return mean, torch.zeros(n, dtype=torch.bool), torch.zeros(n)
 
 
-def path_scores(data: dict[str, Tensor], cfg: ValidationCfg, end_effectors: Tensor, dt_s: float):
+def path_scores(data: dict[str, Tensor], cfg: ValidationCfg, bodies: BodyIndex, dt_s: float):
     """(path error (B,) m, path success (B,) bool, fell (B,) bool) of a `rollout_batch` result."""
     v = data["valid"]
     rp, fp = data["robot_body_pos_w"], data["ref_body_pos_w"]
-    err = (rp[:, :, 0, :2] - fp[:, :, 0, :2]).norm(dim=-1)
+    root = bodies.root
+    err = (rp[:, :, root, :2] - fp[:, :, root, :2]).norm(dim=-1)
     ecfg = EvalCfg(displacement_error_m=cfg.drift_m, displacement_window_s=cfg.window_s)
-    terms = mt.frame_failures(data, ecfg, end_effectors, False, dt_s)
-    path_failed = mt.any_failure(terms, (*mt.FALL_TERMS, "displacement"))
-    fell = (mt.any_failure(terms, mt.FALL_TERMS) & v).any(1)
+    terms = mt.frame_failures(data, ecfg, bodies, False, dt_s)
+    falls = {k: terms[k] for k in PATH_FALL_TERMS}
+    path_failed = mt.any_failure({**falls, "displacement": terms["displacement"]})
+    fell = (mt.any_failure(falls) & v).any(1)
     return mt.masked_time_mean(err, v), mt.success(path_failed, v), fell
 
 
@@ -61,9 +75,9 @@ def validate(policy, env, cfg: ValidationCfg, names: list[str]) -> dict[str, flo
     finally:
         policy.train(was_training)
     dt = env.cfg.scene.control_dt_s
-    ee = end_effector_ids(env.robot)
-    err, ok, fell = path_scores(data, cfg, ee, dt)
-    rows = score(data, "standard", EvalCfg(), ee, dt)
+    bodies = BodyIndex.of(env.robot)
+    err, ok, fell = path_scores(data, cfg, bodies, dt)
+    rows = score(data, "standard", EvalCfg(), bodies, dt)
     per_clip = {f"clip/{name}/path_error_m": float(e) for name, e in zip(names, err, strict=True)}
     return {
         "path_error_m": float(err.mean()),
