@@ -35,7 +35,7 @@ def test_standing_while_the_reference_walks_away_leaves_the_path(samples, g1, g1
 
 def test_lying_down_is_a_fall_and_off_the_path(samples, g1, g1_model):
     walk = clip(samples, g1, WALK)
-    err, ok, fell = _scores(g1, g1_model, fallen(g1, walk, walk.num_frames), walk)
+    _, ok, fell = _scores(g1, g1_model, fallen(g1, walk, walk.num_frames), walk)
     assert fell and not ok
 
 
