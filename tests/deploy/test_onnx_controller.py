@@ -233,3 +233,18 @@ def test_play_exports_once_into_the_cache_and_replaces_a_stale_entry(
     with pytest.raises(RuntimeError, match="does not compute its step"):
         play(other, motion=standing_file, live=live)
     assert len(writes) == 3 and writes[1] == writes[2] != writes[0]
+
+
+def test_the_export_cache_keys_the_name_pretrained_by_the_shipped_file(tmp_path, monkeypatch):
+    import hashlib
+
+    import bwm.deploy.export as export
+    from bwm.checkpoint import resolve_checkpoint
+
+    monkeypatch.setenv("BWM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)  # no file called `pretrained` here: the name must be resolved
+    written = []
+    monkeypatch.setattr(export, "export_onnx", lambda model, path, meta: written.append(path))
+    path = export.cached_export(None, "pretrained", {})
+    shipped = hashlib.sha256(resolve_checkpoint("pretrained").read_bytes()).hexdigest()[:24]
+    assert written == [path] and path.name.startswith(shipped)

@@ -27,6 +27,7 @@ import torch
 from torch import Tensor, nn
 
 from bwm.atomic import atomic_write
+from bwm.checkpoint import resolve_checkpoint
 from bwm.controller import Mixture, control_step
 from bwm.filter import FilterCfg
 from bwm.model import BehaviorWorldModel, KVCache
@@ -237,7 +238,8 @@ def cached_export(model: BehaviorWorldModel, checkpoint: str | Path, metadata: d
     from bwm import __version__
     from bwm.motion.samples import cache_dir
 
-    digest = hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()[:24]
+    # The name `pretrained` stands for the shipped file: hash that file's bytes.
+    digest = hashlib.sha256(resolve_checkpoint(checkpoint).read_bytes()).hexdigest()[:24]
     path = cache_dir() / "onnx" / f"{digest}-torch{torch.__version__}-bwm{__version__}.onnx"
     if not path.is_file():
         print(f"exporting the step to ONNX (once; cached as {path})", flush=True)
