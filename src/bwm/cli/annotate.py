@@ -21,7 +21,9 @@ def _jobs(inputs: list[Path], out: Path, plot: bool) -> tuple[list[ClipJob], lis
             corpus = load_corpus(path)
             corpora.append((corpus, path))
             for c in corpus.clips:
-                jobs.append(_job(c.name, corpus.path(c.motion), out, plot))
+                known = c.terrain if c.terrain and c.terrain.endswith(".json") else None
+                truth = corpus.path(known) if known else None
+                jobs.append(_job(c.name, corpus.path(c.motion), out, plot, truth))
         elif path.is_file():
             jobs.append(_job(path.stem, path, out, plot))
         else:
@@ -29,12 +31,13 @@ def _jobs(inputs: list[Path], out: Path, plot: bool) -> tuple[list[ClipJob], lis
     return jobs, corpora
 
 
-def _job(name: str, motion: Path, out: Path, plot: bool) -> ClipJob:
+def _job(name: str, motion: Path, out: Path, plot: bool, truth: Path | None = None) -> ClipJob:
     return ClipJob(
         name,
         str(motion),
         str(out / f"{name}.terrain.json"),
         str(out / f"{name}.png") if plot else None,
+        str(truth) if plot and truth is not None else None,
     )
 
 

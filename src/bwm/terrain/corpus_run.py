@@ -37,6 +37,9 @@ class ClipJob:
     motion_path: str
     out_path: str
     plot_path: str | None = None
+    truth_path: str | None = None
+    """The clip's known boxes (its manifest terrain JSON: a capture's real boxes, a generator's
+    truth), drawn beside the recovered ones in the picture."""
 
 
 @dataclass(frozen=True)
@@ -112,7 +115,8 @@ def annotate_clip(job: ClipJob, cfg: AnnotateCfg, robot: str = "g1") -> ClipOutc
         if job.plot_path:
             from bwm.terrain.plot import plot_annotation
 
-            plot_annotation(motion, res, job.plot_path)
+            truth = load_terrain(job.truth_path) if job.truth_path else None
+            plot_annotation(motion, res, job.plot_path, truth)
         write_text_atomic(terrain.to_mjcf(), mjcf_path(job.out_path))
         save_terrain(terrain, job.out_path)
     except Exception as exc:  # One bad clip must not stop a corpus run; it is reported.
@@ -219,10 +223,30 @@ def summary(outcomes: list[ClipOutcome]) -> str:
     return table + "\n" + ", ".join(f"{v} {k}" for k, v in counts.items())
 
 
+def known_boxes(corpus: Corpus, clip: str) -> bool:
+    """True when the clip's manifest terrain is boxes someone knew, not an annotation of ours.
+
+    A capture's real boxes (written by `bwm retarget` from the boxes the person climbed) or a
+    generator's truth are what the physics must load; an annotation's output carries its
+    configuration in `params["cfg"]` and may be replaced by the next annotation.
+    """
+    entry = corpus.clip(clip)
+    if not entry.terrain or not entry.terrain.endswith(".json"):
+        return False
+    try:
+        return "cfg" not in load_terrain(corpus.path(entry.terrain)).params
+    except BwmInputError:
+        return False
+
+
 def update_manifest(corpus: Corpus, outcomes: list[ClipOutcome], manifest: Path) -> Corpus:
-    """Record terrain files (relative to the manifest) and labels of successful clips."""
+    """Record terrain files (relative to the manifest) and labels of successful clips.
+
+    A clip whose manifest already names known boxes (`known_boxes`) keeps them and its label:
+    the annotation is written beside them for comparison, never in their place.
+    """
     for o in outcomes:
-        if o.status in ("failed", "overflow") or not o.out_path:
+        if o.status in ("failed", "overflow") or not o.out_path or known_boxes(corpus, o.name):
             continue
         rel = os.path.relpath(o.out_path, manifest.parent)
         corpus = corpus.with_clip(replace(corpus.clip(o.name), terrain=rel, label=o.label))

@@ -17,13 +17,15 @@ def _box_outline(box) -> np.ndarray:
     return np.array([box.top_center + rot @ [sx * h[0], sy * h[1], 0] for sx, sy in corners])
 
 
-def plot_annotation(motion: Motion, result, path: str | Path) -> None:
+def plot_annotation(motion: Motion, result, path: str | Path, truth=None) -> None:
     """Top view and side view of one annotated clip, written atomically as a PNG.
 
     Args:
         motion: The clip.
         result: Its `AnnotateResult`.
         path: Output PNG.
+        truth: The boxes the clip was really performed on (a `Terrain`), drawn dashed beside
+            the recovered ones, or None.
     """
     import matplotlib
 
@@ -49,10 +51,15 @@ def plot_annotation(motion: Motion, result, path: str | Path) -> None:
         for k, box in enumerate(result.terrain.boxes):
             outline = _box_outline(box) @ proj
             ax.plot(outline[:, 0], outline[:, 1], "g-", lw=1.5, label="boxes" if k == 0 else None)
+        for k, box in enumerate(truth.boxes if truth is not None else ()):
+            outline = _box_outline(box) @ proj
+            label = "real boxes" if k == 0 else None
+            ax.plot(outline[:, 0], outline[:, 1], "--", c="tab:orange", lw=1.5, label=label)
         ax.set_title(title)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=8)
-    fig.suptitle(f"{motion.name}: {len(result.terrain.boxes)} boxes, label {result.label}")
+    known = f" ({len(truth.boxes)} real)" if truth is not None else ""
+    fig.suptitle(f"{motion.name}: {len(result.terrain.boxes)} boxes{known}, label {result.label}")
     atomic_write(path, lambda p: fig.savefig(p, dpi=90))
     plt.close(fig)
