@@ -46,3 +46,29 @@ def test_known_boxes_stay_and_annotations_are_replaced(tmp_path):
     assert got["annotated"] == ("ann/annotated.json", "seat")  # an annotation: replaced
     assert got["flat"] == ("ann/flat.json", "seat")
     assert got["crawl"] == ("ann/crawl.json", "seat")  # a mesh cannot be played: boxes instead
+
+
+def test_a_clip_on_known_boxes_is_annotated_against_them(tmp_path, g1_model):
+    from bwm.cli.annotate import annotate_known
+    from bwm.motion.io import write_npz
+    from bwm.synth import make_clip
+
+    clip = make_clip("step", 0)  # a clean procedural step: its true box is recovered
+    write_npz(tmp_path / "step.npz", clip.motion, g1_model)
+    save_terrain(clip.terrain, tmp_path / "step.terrain.json")
+    entry = ClipEntry(
+        name="step",
+        motion="step.npz",
+        num_frames=clip.motion.num_frames,
+        duration_s=clip.motion.duration_s,
+        terrain="step.terrain.json",
+        label="platform",
+    )
+    flat = _entry("other", None, None)  # no known boxes: not annotated here
+    corpus = Corpus(root=tmp_path, robot="g1", clips=(entry, flat))
+    n = len(clip.terrain.boxes)
+    text = annotate_known(corpus, tmp_path / "out")
+    assert text == (
+        f"step: {n} of {n} real boxes recovered, 0 spurious (picture {tmp_path / 'out' / 'step.png'})"
+    )
+    assert (tmp_path / "out" / "step.png").is_file()

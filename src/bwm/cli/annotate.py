@@ -157,6 +157,40 @@ def render_stills(
     return out
 
 
+CLIMB_TOLERANCES = {"height_m": 0.025, "orientation_deg": 5.0, "footprint_margin_m": 0.05}
+"""How a recovered box must match a real one: top height, normal, footprint margin."""
+
+
+def annotate_known(corpus: Corpus, out_dir: Path) -> str:
+    """Annotate the clips of `corpus` whose terrain is known boxes, and score them (`bwm demo`).
+
+    Writes terrain JSON and a picture per clip (the real boxes drawn beside the recovered ones)
+    under `out_dir`; the manifest is not changed. Returns one line per clip: real boxes
+    recovered (`CLIMB_TOLERANCES`) and spurious boxes.
+    """
+    from bwm.terrain import load_terrain
+    from bwm.terrain.audit import AuditTolerances, audit
+    from bwm.terrain.corpus_run import known_boxes
+
+    clips = [c for c in corpus.clips if known_boxes(corpus, c.name)]
+    assert all(c.terrain for c in clips)  # known boxes are a terrain file
+    jobs = [
+        _job(c.name, corpus.path(c.motion), out_dir, True, corpus.path(str(c.terrain)))
+        for c in clips
+    ]
+    run_jobs(jobs, AnnotateCfg(), progress=False)
+    lines = []
+    for c, job in zip(clips, jobs, strict=True):
+        truth = load_terrain(corpus.path(str(c.terrain)))
+        result = audit(load_terrain(job.out_path), truth, AuditTolerances(**CLIMB_TOLERANCES))
+        found = sum(s.found for s in result.supports)
+        lines.append(
+            f"{c.name}: {found} of {len(truth.boxes)} real boxes recovered, "
+            f"{len(result.spurious)} spurious (picture {job.plot_path})"
+        )
+    return "\n".join(lines)
+
+
 def annotate_samples(corpus: Corpus, out_dir: Path) -> tuple[str, Corpus]:
     """Annotate the sample clips with pictures (for `bwm demo`).
 

@@ -142,7 +142,7 @@ def demo(
         max_clip_s: Flat clips are cut to this length for training and evaluation.
         procedural_per_kind: Procedural step, seat and stair clips each.
     """
-    from bwm.cli.annotate import annotate_samples
+    from bwm.cli.annotate import annotate_known, annotate_samples
     from bwm.cli.eval import print_split_sizes, run_eval, sweep_cmd
     from bwm.eval.config import EvalCfg
     from bwm.eval.peers.files import fetch_peers
@@ -163,6 +163,8 @@ def demo(
     stage("2b. real human captures retargeted to the G1 (OMOMO, box climbs)")
     humans = _humans(out, root)
     print(corpus_table(replace(annotated, clips=tuple(humans))))
+    print("annotated against the boxes the person climbed (2.5 cm, 5 deg, 5 cm margin):")
+    print(annotate_known(replace(annotated, clips=tuple(humans)), out / "humans" / "terrain"))
     corpus = replace(annotated.absolute(), clips=annotated.absolute().clips + tuple(humans))
     corpus = _crop(corpus, out, max_clip_s)
     corpus = replace(corpus, clips=corpus.clips + tuple(_procedural(out, procedural_per_kind)))
