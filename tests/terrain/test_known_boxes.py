@@ -68,7 +68,6 @@ def test_a_clip_on_known_boxes_is_annotated_against_them(tmp_path, g1_model):
     corpus = Corpus(root=tmp_path, robot="g1", clips=(entry, flat))
     n = len(clip.terrain.boxes)
     text = annotate_known(corpus, tmp_path / "out")
-    assert text == (
-        f"step: {n} of {n} real boxes recovered, 0 spurious (picture {tmp_path / 'out' / 'step.png'})"
-    )
+    picture = tmp_path / "out" / "step.png"
+    assert text == f"step: {n} of {n} real boxes recovered, 0 spurious (picture {picture})"
     assert (tmp_path / "out" / "step.png").is_file()
