@@ -272,3 +272,13 @@ def test_weights_that_do_not_fit_their_config_are_refused(tmp_path):
     _bwm_checkpoint(tmp_path / "text.pt", SMALL, {**weights, key: "not a tensor"})
     with pytest.raises(BwmInputError, match="not all named tensors"):
         load_network(tmp_path / "text.pt")
+
+
+def test_upgrade_refuses_an_old_checkpoint_that_would_run_code(tmp_path, marker, capsys):
+    # `bwm checkpoint upgrade` reads pickles, but only plain data: a file naming a callable
+    # (here os.system through __reduce__) is refused before anything in it is read.
+    evil = tmp_path / "evil.pt"
+    torch.save({"policy": {"w": torch.ones(2)}, "train_cfg": _Marker(marker)}, evil)
+    assert main(["checkpoint", "upgrade", str(evil), str(tmp_path / "new.pt")]) == 2
+    assert "no bwm checkpoint holds" in capsys.readouterr().err
+    assert not marker.exists() and not (tmp_path / "new.pt").exists()

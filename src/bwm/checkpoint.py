@@ -235,13 +235,59 @@ def load_checkpoint(
     return payload
 
 
+OLD_FORMAT_GLOBALS = ("pathlib.Path", "pathlib.PosixPath", "pathlib.WindowsPath")
+"""Python objects besides bwm's own config dataclasses that an old checkpoint may hold."""
+
+
+def _old_format_classes(path: Path) -> list[Any]:
+    """The classes an old checkpoint names, if every one is plain data; else one clear error.
+
+    An old checkpoint is tensors, containers, paths and bwm's frozen config dataclasses. A
+    dataclass is rebuilt field by field (no `__init__`, no `__post_init__`), so admitting only
+    those classes, and no callable, means nothing in the file can run code.
+    """
+    try:
+        names = torch.serialization.get_unsafe_globals_in_checkpoint(path)
+    except Exception as exc:
+        raise BwmInputError(path, f"not a readable checkpoint ({exc})", "check the file") from None
+    classes = []
+    for name in names:
+        module, _, attr = name.rpartition(".")
+        try:
+            cls = getattr(importlib.import_module(module), attr) if module else None
+        except (ImportError, AttributeError):
+            cls = None
+        plain = name in OLD_FORMAT_GLOBALS or (
+            module.startswith("bwm.")
+            and isinstance(cls, type)
+            and dataclasses.is_dataclass(cls)
+            and "__setstate__" not in vars(cls)
+            and "__reduce__" not in vars(cls)
+        )
+        if not plain:
+            raise BwmInputError(
+                path,
+                f"names {name}, which no bwm checkpoint holds (it could run code when read)",
+                "convert only checkpoints written by bwm; this one is refused unread",
+            )
+        classes.append(cls)
+    return classes
+
+
 def upgrade_checkpoint(old: str | Path, new: str | Path) -> Path:
-    """Rewrite a checkpoint of the old pickled format in this one. Unpickles: trusted files only."""
+    """Rewrite a checkpoint of the old pickled format in this one.
+
+    The file is read by torch's restricted unpickler (`weights_only=True`) admitting only the
+    plain-data classes it names (`_old_format_classes`): a file naming anything else is refused
+    before it is read.
+    """
     old = Path(old)
     if not old.is_file():
         raise BwmInputError(old, "no such checkpoint", "check the path")
+    classes = _old_format_classes(old)
     try:
-        payload = torch.load(old, map_location="cpu", weights_only=False)
+        with torch.serialization.safe_globals(classes):
+            payload = torch.load(old, map_location="cpu", weights_only=True)
     except Exception as exc:
         raise BwmInputError(old, f"not a readable checkpoint ({exc})", "check the file") from None
     if not isinstance(payload, dict):

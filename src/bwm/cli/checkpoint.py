@@ -9,8 +9,10 @@ from pathlib import Path
 def upgrade(old: Path, new: Path, /) -> int:
     """Rewrite an old checkpoint (pickled Python objects) as tensors plus plain data.
 
-    This UNPICKLES `old`, which runs whatever code the file holds: only use it on checkpoints
-    you trust (your own runs). The new file is then safe to share and to open anywhere.
+    `old` is read by torch's restricted unpickler admitting only tensors, containers, paths
+    and bwm's config dataclasses; a file naming any other Python object is refused unread.
+    Still, only convert checkpoints you trust (your own runs). The new file is safe to share
+    and to open anywhere.
 
     Args:
         old: Checkpoint written by an older bwm.
@@ -19,7 +21,7 @@ def upgrade(old: Path, new: Path, /) -> int:
     from bwm.checkpoint import upgrade_checkpoint
 
     sys.stderr.write(
-        f"warning: unpickling {old}: this runs any code the file holds; "
+        f"warning: reading {old}, a pickled checkpoint (restricted to plain data); "
         "only convert checkpoints you trust\n"
     )
     print(f"wrote {upgrade_checkpoint(old, new)}")
