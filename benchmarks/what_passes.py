@@ -29,11 +29,10 @@ import torch
 
 from bwm.eval.config import EvalCfg
 from bwm.eval.ood import plausible_body_pos_w
+from bwm.eval.replay import track
 from bwm.eval.rollout import score
 from bwm.eval.splits import SPLITS, load_split
 from bwm.motion.io import read_motion
-from bwm.motion.kinematics import forward_kinematics
-from bwm.motion.quat import rotation
 from bwm.report import markdown_table
 from bwm.robots import get_robot
 from bwm.robots.model import RobotModel
@@ -41,28 +40,6 @@ from bwm.state import BodyIndex
 
 SR_KEYS = {"bwm": "success", "sonic": "success_sonic", "humanoid-gpt": "success_humanoid_gpt"}
 REPLAY = "reference replayed (kinematic)"
-
-
-def track(rm: RobotModel, motion) -> dict[str, torch.Tensor]:
-    """The tracked bodies of `motion` by forward kinematics, as a rollout records them."""
-    robot = rm.robot
-    kin = forward_kinematics(rm, motion)
-    ids = [kin.body_names.index(b) for b in robot.tracked_bodies]
-    body = BodyIndex.of(robot)
-
-    def mat(i: int) -> np.ndarray:
-        return rotation(kin.body_quat_w[:, ids[i]]).as_matrix()
-
-    def f32(x) -> torch.Tensor:
-        return torch.tensor(np.array(x), dtype=torch.float32)
-
-    return {
-        "body_pos_w": f32(kin.body_pos_w[:, ids]),
-        "root_mat_w": f32(mat(body.root)),
-        "torso_mat_w": f32(mat(body.torso)),
-        "root_lin_vel_w": f32(kin.body_lin_vel_w[:, ids[body.root]]),
-        "joint_pos": f32(motion.joint_pos),
-    }
 
 
 def replay_rows(split_dir: Path, split: str, rm: RobotModel, cfg: EvalCfg) -> list[dict]:

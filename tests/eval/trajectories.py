@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import torch
 
+from bwm.eval import replay
 from bwm.eval.config import EvalCfg
 from bwm.eval.rollout import score
 from bwm.motion.io import read_motion
-from bwm.motion.kinematics import forward_kinematics
 from bwm.motion.motion import Motion
 from bwm.motion.quat import rotation
 from bwm.state import BodyIndex
@@ -33,19 +33,8 @@ def clip(samples, g1, name: str) -> Motion:
 
 def track(g1, g1_model, m: Motion) -> dict[str, torch.Tensor]:
     """Tracked-body trajectory of `m` (T, ...) as the rollout records it."""
-    kin = forward_kinematics(g1_model, m)
-    ids = [kin.body_names.index(b) for b in g1.tracked_bodies]
-    body = BodyIndex.of(g1)
-    mat = lambda i: rotation(kin.body_quat_w[:, ids[i]]).as_matrix()  # noqa: E731
-    f32 = lambda x: torch.tensor(np.array(x), dtype=torch.float32)  # noqa: E731
-    root = body.root
-    return {
-        "body_pos_w": f32(kin.body_pos_w[:, ids]),
-        "root_mat_w": f32(mat(root)),
-        "torso_mat_w": f32(mat(body.torso)),
-        "root_lin_vel_w": f32(kin.body_lin_vel_w[:, ids[root]]),
-        "joint_pos": f32(m.joint_pos),
-    }
+    assert g1_model.robot.name == g1.name
+    return replay.track(g1_model, m)
 
 
 def data(robot: dict, ref: dict, plausible: dict | None = None) -> dict[str, torch.Tensor]:
